@@ -120,7 +120,7 @@ def seal_friction_level(P, p1, p2):
     return f_c + f_h
 
 
-FRICTION_LAWS = ("lugre", "tanh")
+FRICTION_LAWS = ("lugre", "tanh", "viscous")
 
 
 def stribeck_level(P, f_st, vel_rel):
@@ -141,6 +141,18 @@ def lugre_force(P, z, zdot, vel_rel):
     """
     s1 = P["sigma1"] * ca.exp(-(vel_rel / P["v_sigma1"]) ** 2)
     return P["sigma0"] * z + s1 * zdot + P["b_visc"] * vel_rel
+
+
+def sliding_friction_force(P, vel_rel):
+    """Seal friction of the *sliding* regime [N] (friction_law='viscous'): γ·v only.
+
+    While the rod slides in one direction at speeds well above the Stribeck velocity, the Coulomb level
+    g(v)·sign(v) is a constant force and the friction acts on small perturbations only through its
+    slope dF/dv = g'(v) + γ → γ (g' vanishes for |v| ≫ v_s).  Dropping the constant leaves the least
+    damped, conservative small-signal model of a moving rod (the "sliding linearisation" of the margins
+    report); it is not a model of a rod that stops.
+    """
+    return P["b_visc"] * vel_rel
 
 
 def friction_force(P, f_st, vel_rel):

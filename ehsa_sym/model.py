@@ -188,9 +188,10 @@ def build_model(n_jet_pipes: int = 2, fluid: str = fluid_mod.DEFAULT_FLUID, driv
     receiver_model : {"momentum", "bridge"}
         Jet-pipe receivers with jet momentum recovery (default) or the thesis's orifice bridge of §2.3
         (see :mod:`ehsa_sym.jet_pipe`).
-    friction_law : {"lugre", "tanh"}
-        Seal friction with a pre-sliding (bristle) state (LuGre, default) or the static tanh–Stribeck
-        law (see :mod:`ehsa_sym.actuator`).
+    friction_law : {"lugre", "tanh", "viscous"}
+        Seal friction with a pre-sliding (bristle) state (LuGre, default), the static tanh–Stribeck
+        law, or only its viscous slope γ·v -- the small-signal model of a rod in steady sliding, used by
+        the sliding-regime linearisation (see :mod:`ehsa_sym.actuator`).
 
     The returned model's ``ode_steady`` is ``ode`` with two rows made definite for steady-state solves:
     the bristle rate is replaced by the bristle deflection itself (at rest the LuGre law leaves z
@@ -362,6 +363,8 @@ def build_model(n_jet_pipes: int = 2, fluid: str = fluid_mod.DEFAULT_FLUID, driv
         zdot = actuator.lugre_bristle_rate(P, g_fr, z_fr, v_rel)
         b.rate("z_fr", zdot)
         f_fric = actuator.lugre_force(P, z_fr, zdot, v_rel)
+    elif friction_law == "viscous":
+        f_fric = actuator.sliding_friction_force(P, v_rel)
     else:
         f_fric = actuator.friction_force(P, f_st, v_rel)
     f_spring = actuator.spring_force(P, x_rel, springs)

@@ -12,7 +12,8 @@ import importlib
 import sys
 
 COMMANDS = ["simulate", "params"]   # modules in ehsa.cli, in help order
-OPTIONAL_COMMANDS = ["validate", "characteristics", "bode", "sweep", "report", "envelope", "size", "tune_pi", "sensitivity"]
+OPTIONAL_COMMANDS = ["validate", "characteristics", "bode", "sweep", "report", "envelope", "size", "tune_pi", "sensitivity",
+                     "montecarlo", "export"]   # (a missing module is skipped)
 
 
 class CLIError(Exception):
