@@ -380,7 +380,7 @@ def to_markdown(rep: dict, images=()) -> str:
     for regime, w in rep["worst_by_regime"].items():
         for key, d in w.items():
             where = d["where"]["label"] if d["where"] else "—"
-            L.append(f"| {regime} | {d['label']} | {_fmt(d['value'], '.2f')} {d['unit']} | {where} |")
+            L.append(f"| {regime} | {d['label']} | {_fmt(d['value'], '.3g')} {d['unit']} | {where} |")
     if rep["nominal"]:
         L += ["", "## Nominal corner (MIL-PRF-83282, 20 °C, 17 MPa / 0.3 MPa)", "", *_table(rep["nominal"])]
     L += ["", "## Every corner", "", *_table(rep["rows"])]
@@ -402,7 +402,7 @@ def _table(rows):
             continue
         out.append(f"| {r['label']} | {_regime_label(r)} | {_fmt(r['phase_margin_deg'])} | "
                    f"{_fmt(r['gain_crossover_hz'], '.0f')} | {_fmt(r['gain_margin_db'])} | "
-                   f"{_fmt(r['phase_crossover_hz'], '.0f')} | {_fmt(r['bandwidth_hz'], '.1f')} | "
+                   f"{_fmt(r['phase_crossover_hz'], '.0f')} | {_fmt(r['bandwidth_hz'], '.3g')} | "
                    f"{_fmt(r['resonance_peak_db'], '.2f')} | {_fmt(r['resonance_hz'], '.0f')} | "
                    f"{_pf(r['pm_pass'])} | {_pf(r['gm_pass'])} |")
     return out
