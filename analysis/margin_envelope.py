@@ -137,7 +137,8 @@ def _describing_row(corner: Corner, amplitude_v: float, params, model_options) -
     keys = ("phase_margin_deg", "gain_margin_db", "gain_crossover_hz", "phase_crossover_hz", "bandwidth_hz",
             "resonance_peak_db", "resonance_hz")
     row = {k: d.get(k) for k in keys}
-    row["closed_loop_stable"] = d.get("closed_loop_stable")
+    row["closed_loop_stable"] = d.get("closed_loop_stable")     # the DF gives no poles: None
+    row["df_converged"] = d.get("all_converged")                # the harmonic balance at every frequency
     return row
 
 
