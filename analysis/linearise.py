@@ -27,6 +27,19 @@ name with ``v_err_in = 0`` (the error of a steady closed loop).  The coil-
 voltage and current drives get ``v_com_in``/``i_in`` from the same
 closed-loop point, so every loop is linearised about the *same* physical state.
 
+Regimes (``regime=`` of the loop functions)
+------------------------------------------
+``"rest"`` linearises the model as built: with the default LuGre friction the
+rod at rest holds its seal on the bristles (pre-sliding: the spring σ₀ and the
+damper σ₁ + σ₂).  ``"sliding"`` linearises the ``friction_law="viscous"``
+model at the same point: while the rod slides, the Coulomb/Stribeck level is a
+constant force and only its slope γ acts on a small signal (the least damped,
+conservative case).  Nothing else differs between the two: the pre-sliding fold
+has no bristle state to fold in the sliding model, and the PI output clip,
+anti-windup clamp, jet-pipe stop, cage and end stops are at the same point of
+their smooth laws (centred, inside their bands) in both.  For a given set
+amplitude, :mod:`analysis.describing` gives the describing-function response.
+
 How the smoothing widths enter the small-signal model
 -----------------------------------------------------
 The model is smooth by construction (``ehsa_sym.smooth``); each smoothing
@@ -75,9 +88,46 @@ from ehsa_sym.parameters import ParameterSet
 from .simulation import Conditions, equilibrium, get_model
 
 __all__ = ["OperatingPoint", "operating_point", "linearise", "open_loop", "closed_loop", "jet_pipe",
-           "transfer", "LOOPS"]
+           "transfer", "LOOPS", "REGIMES", "regime_options"]
 
 LOOPS = ("open", "closed", "jet-pipe")
+REGIMES = ("rest", "sliding")
+
+
+def regime_options(regime: str = "rest", model_options: dict | None = None) -> dict:
+    """Structural model options of a small-signal regime.
+
+    Parameters
+    ----------
+    regime : {"rest", "sliding"}
+        ``"rest"``: the model as given (default LuGre friction: the rod at rest sees the bristle spring
+        σ₀ and the damper σ₁ + σ₂, the pre-sliding regime of rod amplitudes below F_st/σ₀ ≈ 20 µm).
+        ``"sliding"``: the same model with ``friction_law="viscous"``: the seal friction acts on the
+        small signal only through its slope γ, as on a rod in steady sliding (|v| ≫ v_Stribeck); the
+        least damped, conservative small-signal model (§2.4 Stribeck law, slope of the running branch).
+    model_options : dict, optional
+        The other structural options (n_jet_pipes, torque_law, …).
+
+    Returns
+    -------
+    dict
+        ``model_options`` with ``friction_law`` set for the regime.
+
+    Raises
+    ------
+    ValueError
+        Unknown regime, or ``regime="sliding"`` with an explicit ``friction_law`` other than "viscous".
+    """
+    if regime not in REGIMES:
+        raise ValueError(f"regime '{regime}' is unknown; valid: {', '.join(REGIMES)}")
+    opts = dict(model_options or {})
+    if regime == "sliding":
+        law = opts.get("friction_law", "viscous")
+        if law != "viscous":
+            raise ValueError(f"regime 'sliding' needs friction_law 'viscous' (the slope-only seal friction), "
+                             f"got friction_law '{law}'")
+        opts["friction_law"] = "viscous"
+    return opts
 
 
 @dataclass
@@ -325,44 +375,65 @@ def _fold_presliding(A, B, C, names):
     return A[np.ix_(keep, keep)], B[keep], C[:, keep], [names[i] for i in keep]
 
 
-def _op(op, conditions, params, x_set, drive, model_options):
+def _op(op, conditions, params, x_set, drive, model_options, regime="rest"):
+    opts = regime_options(regime, model_options)
     if op is not None:
         if op.drive != drive:
             raise ValueError(f"operating point is for drive '{op.drive}', need '{drive}'")
+        if regime == "sliding" and op.model.friction_law != "viscous":
+            raise ValueError(f"regime 'sliding' needs an operating point of the friction_law='viscous' model, "
+                             f"this one has friction_law '{op.model.friction_law}'")
         return op
-    return operating_point(conditions, params, x_set=x_set, drive=drive, model_options=model_options)
+    return operating_point(conditions, params, x_set=x_set, drive=drive, model_options=opts)
 
 
-def open_loop(conditions=None, params=None, x_set=0.0, op=None, model_options=None):
-    """The thesis's open loop OL_in = err [V] → OL_out = V_F/B [V] (loop opened at the error)."""
-    op = _op(op, conditions, params, x_set, "open", model_options)
+def open_loop(conditions=None, params=None, x_set=0.0, op=None, model_options=None, regime="rest"):
+    """The thesis's open loop OL_in = err [V] → OL_out = V_F/B [V] (loop opened at the error).
+
+    ``regime`` ("rest", default, or "sliding") selects the small-signal regime of the seal friction
+    (:func:`regime_options`); with ``op`` given, the operating point's model must be that regime's.
+    """
+    op = _op(op, conditions, params, x_set, "open", model_options, regime)
     return linearise(op, "v_err_in", "v_fb", name="open_loop")
 
 
-def closed_loop(conditions=None, params=None, x_set=0.0, op=None, model_options=None):
-    """The closed loop V_set [V] → x_volt [V] (the LVDT-scaled rod position, unfiltered)."""
-    op = _op(op, conditions, params, x_set, "closed", model_options)
+def closed_loop(conditions=None, params=None, x_set=0.0, op=None, model_options=None, regime="rest"):
+    """The closed loop V_set [V] → x_volt [V] (the LVDT-scaled rod position, unfiltered).
+
+    ``regime`` ("rest", default, or "sliding") selects the small-signal regime of the seal friction
+    (:func:`regime_options`); with ``op`` given, the operating point's model must be that regime's.
+    """
+    op = _op(op, conditions, params, x_set, "closed", model_options, regime)
     return linearise(op, "v_set", "x_volt", name="closed_loop")
 
 
-def jet_pipe(conditions=None, params=None, x_set=0.0, op=None, model_options=None):
-    """The jet-pipe stage i_sv [A] → x_jp [m] (coil bypassed: current drive)."""
-    op = _op(op, conditions, params, x_set, "current", model_options)
+def jet_pipe(conditions=None, params=None, x_set=0.0, op=None, model_options=None, regime="rest"):
+    """The jet-pipe stage i_sv [A] → x_jp [m] (coil bypassed: current drive).
+
+    ``regime`` ("rest", default, or "sliding") selects the small-signal regime of the seal friction
+    (:func:`regime_options`); with ``op`` given, the operating point's model must be that regime's.
+    """
+    op = _op(op, conditions, params, x_set, "current", model_options, regime)
     return linearise(op, "i_in", "x_jp", name="jet_pipe")
 
 
 def transfer(input_name: str, output_name: str, drive: str = "closed", conditions=None, params=None, x_set=0.0,
-             op=None, model_options=None):
-    """Any named input/output pair of the given drive (e.g. ``transfer("f_ext", "x")``: the compliance)."""
-    op = _op(op, conditions, params, x_set, drive, model_options)
+             op=None, model_options=None, regime="rest"):
+    """Any named input/output pair of the given drive (e.g. ``transfer("f_ext", "x")``: the compliance).
+
+    ``regime`` ("rest", default, or "sliding") selects the small-signal regime of the seal friction
+    (:func:`regime_options`); with ``op`` given, the operating point's model must be that regime's.
+    """
+    op = _op(op, conditions, params, x_set, drive, model_options, regime)
     return linearise(op, input_name, output_name, name=f"{input_name}_to_{output_name}")
 
 
-def loop_system(loop: str, conditions=None, params=None, x_set=0.0, model_options=None):
-    """(StateSpace, OperatingPoint) of ``loop`` in ``LOOPS`` ("open", "closed", "jet-pipe")."""
+def loop_system(loop: str, conditions=None, params=None, x_set=0.0, model_options=None, regime="rest"):
+    """(StateSpace, OperatingPoint) of ``loop`` in ``LOOPS`` ("open", "closed", "jet-pipe") in ``regime``."""
     drive = {"open": "open", "closed": "closed", "jet-pipe": "current"}.get(loop)
     if drive is None:
         raise ValueError(f"loop '{loop}' is unknown; valid: {', '.join(LOOPS)}")
-    op = operating_point(conditions, params, x_set=x_set, drive=drive, model_options=model_options)
+    op = operating_point(conditions, params, x_set=x_set, drive=drive,
+                         model_options=regime_options(regime, model_options))
     fn = {"open": open_loop, "closed": closed_loop, "jet-pipe": jet_pipe}[loop]
     return fn(op=op), op
