@@ -1,0 +1,390 @@
+"""Describing-function frequency response of the closed loop at a given set amplitude (thesis §3.2).
+
+The sine-input describing function (DF) of a nonlinearity is the complex ratio of the fundamental of its
+output to its sinusoidal input.  Here the three hard nonlinearities of the loop are replaced by their DFs
+at the amplitude their input actually has at each test frequency, and everything else is the exact
+linearisation at the centred operating point (:mod:`analysis.linearise`, rest regime):
+
+* **Seal friction** (LuGre law, §2.4): the DF of the whole bristle model for a rod displacement
+  x = X·cos ωt, computed numerically over one period (:func:`lugre_df`).  It is a complex stiffness
+  N_f = k_f + jω·c_f.  Below the pre-sliding range (X ≪ F_st/σ₀ ≈ 20 µm) it tends to the rest values
+  k_f = σ₀, c_f = σ₁ + σ₂; in gross sliding the bristle spring fades and the Coulomb/Stribeck level g acts
+  as the equivalent viscous damper c_f → 4·ḡ/(π·V) (V = ωX the velocity amplitude, ḡ the Stribeck level
+  averaged over the cycle: :func:`coulomb_df`).  It enters the linear model as σ₀ → k_f and
+  σ₁ → c_f − σ₂ (the rest linearisation of the LuGre law is exactly the spring σ₀ and the damper σ₁ + σ₂).
+* **Spring cage** (the collar's clearance ±c_cage, then the preload F_spring0 and the rate K_spring):
+  the DF of the static spring law on the same X (:func:`static_df`), less its rest slope, added to σ₀.
+* **PI output saturation** ±v_max **and jet-pipe travel stop** at x_lim = k_jp_sat·x_jp_max: described
+  together, as one quasi-static chain u → sat → x_jp → stop (:func:`jet_pipe_chain_df`; the ideal
+  saturation alone is :func:`saturation_df`), on the amplitude of the unsaturated PI output
+  u = K_p·e + I, and entered as K_p → N·K_p, K_i → N·K_i (so the fundamental of x_jp is N times the
+  linear one).  In series the two must be described as one element: a saturated u drives the armature
+  with a square wave whose flat top can stay below the stop while its fundamental (4/π larger) would
+  pass it.  The conditional integration of the anti-windup is not described (its effect on the
+  fundamental is small above the PI corner K_i/K_p, 0.006 Hz), nor the stop's contact damper.
+
+The amplitudes (X at the rod, |u| at the PI, X_jp at the jet pipe) depend on the DFs: at each frequency
+they are found by a damped fixed-point iteration (harmonic balance: the amplitudes of the linear loop with
+the DFs are the amplitudes the DFs were evaluated at).  The open loop reported is the in-loop one of the
+thesis's ``rf_ana``, V_F/B/err from the same balanced closed loop (§4.2.1); compare it with the nonlinear
+sine sweep of :func:`analysis.frequency.response_point` in ``"closed"`` mode.
+
+Not described (linear at the centred point): the receiver flow and orifice laws, the end stops and the
+spring cage (the rod is assumed inside ±c_cage … the cage is part of the rest model), the bulk modulus.
+Harmonics are ignored, as in every DF analysis; where the balance has several solutions (a jump
+resonance) the one reached from the small-signal start is returned and ``converged`` says whether the
+iteration settled.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ehsa_sym import actuator
+from ehsa_sym.controller import set_gain
+from ehsa_sym.parameters import ParameterSet
+
+from .linearise import jacobians, operating_point
+from .simulation import Conditions
+
+__all__ = ["saturation_df", "jet_pipe_chain_df", "coulomb_df", "lugre_df", "static_df", "describing_response",
+           "describing_margins", "LOOPS"]
+
+LOOPS = ("closed", "open")
+_OUTPUTS = ("x", "v_com", "x_jp", "x_volt", "v_fb", "v_err")
+
+
+# ------------------------------------------------------------------------------------------------
+# describing functions of the elements
+# ------------------------------------------------------------------------------------------------
+
+def saturation_df(amplitude, limit):
+    """DF of an ideal saturation ±limit for an input amplitude (real, 0 < N ≤ 1).
+
+    N(a) = (2/π)·[asin(1/a) + (1/a)·√(1 − 1/a²)] for a = amplitude/limit > 1, else 1
+    (e.g. Gelb & Vander Velde, Multiple-Input Describing Functions, 1968).
+    """
+    a = np.asarray(amplitude, float) / float(limit)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(a > 1, 1.0 / np.maximum(a, 1.0), 1.0)
+        n = np.where(a > 1, 2 / math.pi * (np.arcsin(r) + r * np.sqrt(np.clip(1 - r * r, 0, None))), 1.0)
+    return float(n) if n.ndim == 0 else n
+
+
+def jet_pipe_chain_df(amplitude, v_max, h0, k_net, x_lim, k_stop, n=4000):
+    """DF of the quasi-static chain PI output u → clip ±v_max → jet-pipe deflection with its travel stop,
+    relative to the linear chain x_jp = h0·u (real, 0 < N ≤ 1).
+
+    Below the coil and armature corners (1.5 kHz, 6.8 kHz) the armature follows the coil voltage
+    statically: the free deflection is x_f = h0·sat(u) and, beyond the stop ±x_lim, the stop spring k_stop
+    works against the net armature stiffness k_net: |x_jp| = x_lim + k_net·(|x_f| − x_lim)/(k_net + k_stop).
+    The DF is the fundamental of x_jp(θ) for u = U·cos θ over h0·U.  Describing the two in series as one
+    static element matters: a saturated u makes x_f a square wave whose flat top (h0·v_max) may stay
+    below the stop while the fundamental (4/π of it) would exceed it.
+    """
+    U = float(amplitude)
+    if not U > 0:
+        raise ValueError(f"amplitude = {amplitude!r} must be positive")
+    th = (np.arange(n) + 0.5) * (0.5 * math.pi / n)          # quarter wave (odd, half-wave symmetric)
+    c = np.cos(th)
+    xf = h0 * np.clip(U * c, -v_max, v_max)
+    a = np.abs(xf)
+    xj = np.where(a > x_lim, x_lim + k_net * (a - x_lim) / (k_net + k_stop), a) * np.sign(xf)
+    return float(2.0 / n * np.sum(xj * c) / (h0 * U))
+
+
+def coulomb_df(level, velocity_amplitude):
+    """Equivalent viscous damping of a Coulomb friction ``level`` [N] at velocity amplitude V [m/s]:
+    c = 4·F/(π·V) [N·s/m] (same dissipation per cycle)."""
+    V = float(velocity_amplitude)
+    if V <= 0:
+        raise ValueError(f"velocity amplitude = {V!r} must be positive")
+    return 4 * float(level) / (math.pi * V)
+
+
+def static_df(force, X, n=4000):
+    """DF (real) of a static, odd, single-valued force law F(x) for x = X·cos θ: (1/(πX))∫F(X cos θ) cos θ dθ.
+
+    ``force`` is a vectorised callable of x [m], evaluated on ``n`` midpoints of the quarter wave (the law
+    is odd, so the integrand is half-wave symmetric).  The midpoint rule is spectrally accurate for a
+    smooth integrand; a corner narrower than the grid (the cage contact, 1e-8 m) costs O(h²).
+    """
+    X = float(X)
+    if not X > 0:
+        raise ValueError(f"static_df needs X > 0 (got X = {X!r})")
+    th = (np.arange(n) + 0.5) * (0.5 * math.pi / n)        # quarter wave (odd law: half-wave symmetric)
+    c = np.cos(th)
+    return float(np.sum(np.asarray(force(X * c), float) * c) * (2 / n) / X)
+
+
+def _spring_law(P, arrangement):
+    """Vectorised centring-spring force F(x) [N] of the model (:func:`ehsa_sym.actuator.spring_force`)."""
+    import casadi as ca
+    xs = ca.SX.sym("x")
+    fn = ca.Function("spring", [xs], [actuator.spring_force(P, xs, arrangement)])
+    dfn = ca.Function("spring_slope", [xs], [ca.jacobian(actuator.spring_force(P, xs, arrangement), xs)])
+
+    def force(x):      # a 1×n row is evaluated element-wise by CasADi
+        return np.array(fn(ca.DM(np.atleast_1d(np.asarray(x, float)).reshape(1, -1)))).ravel()
+    return force, float(dfn(0.0))
+
+
+def _friction_constants(P, p1, p2):
+    """(F_st [N], σ₀, σ₁, v_σ1, σ₂, a, v_s) at the chamber pressures p1, p2."""
+    f_st = float(actuator.seal_friction_level(P, p1, p2))
+    return (f_st, P["sigma0"], P["sigma1"], P["v_sigma1"], P["b_visc"], P["a_stribeck"], P["v_stribeck"])
+
+
+def lugre_df(X, omega, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck, v_stribeck, n=None):
+    """Complex DF N = F̂/X̂ of the LuGre seal friction for a rod displacement x = X·cos ωt [N/m].
+
+    The bristle equation dz/dθ = x'(θ) − σ₀|x'(θ)|·z/g(v) (θ = ωt, x' = −X sin θ) is linear in z, so its
+    periodic, odd-symmetric solution (z(θ + π) = −z(θ)) follows in one pass: over a half period
+    z(π) = Φ·z(0) + ψ, hence z(0) = −ψ/(1 + Φ).  It is integrated with the exact exponential step of
+    each (frozen-coefficient) interval; F = σ₀z + σ₁e^{−(v/v_d)²}·ż + σ₂v and N = (1/(πX))∫F e^{−jθ}dθ.
+
+    Returns
+    -------
+    complex
+        Re N is the equivalent stiffness [N/m], Im N / ω the equivalent damping [N·s/m].
+    """
+    X = float(X)
+    w = float(omega)
+    if not (X > 0 and w > 0):
+        raise ValueError(f"lugre_df needs X > 0 and omega > 0 (got X = {X!r}, omega = {w!r})")
+    bmax = sigma0 * X / f_st                      # largest rate of the bristle decay per radian
+    if n is None:
+        n = int(min(max(2000, math.pi * bmax / 0.02), 400000))
+    th = np.linspace(0.0, math.pi, n + 1)
+    h = th[1] - th[0]
+    tm = th[:-1] + 0.5 * h                        # interval midpoints (frozen coefficients)
+    xp = -X * np.sin(tm)                          # dx/dθ
+    v = w * xp
+    g = f_st * (1 + a_stribeck * np.exp(-(v / v_stribeck) ** 2))
+    b = sigma0 * np.abs(xp) / g                   # dz/dθ = xp − b·z
+    e = np.exp(-b * h)
+    # z_{k+1} = e_k z_k + q_k with q_k = xp/b·(1 − e) (→ xp·h where b → 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.where(b * h > 1e-12, xp / b * (1 - e), xp * h)
+    # affine propagation: z_k = P_k z0 + S_k
+    logP = np.concatenate([[0.0], np.cumsum(-b * h)])
+    Pk = np.exp(logP)
+    # S_{k+1} = e_k S_k + q_k  ⇒  S_k = P_k Σ_{i<k} q_i / P_{i+1}; evaluated stably in chunks
+    S = np.empty(n + 1)
+    S[0] = 0.0
+    s = 0.0
+    for k0 in range(0, n, 512):
+        k1 = min(k0 + 512, n)
+        # within a chunk, relative to its start
+        lp = logP[k0:k1 + 1] - logP[k0]
+        qq = q[k0:k1] * np.exp(-lp[1:])
+        S[k0 + 1:k1 + 1] = np.exp(lp[1:]) * (s + np.cumsum(qq))
+        s = S[k1]
+    z0 = -S[-1] / (1 + Pk[-1])
+    z = Pk * z0 + S
+    zm = 0.5 * (z[:-1] + z[1:])
+    zdot = w * (xp - b * zm)                      # dz/dt at the midpoints
+    F = sigma0 * zm + sigma1 * np.exp(-(v / v_sigma1) ** 2) * zdot + sigma2 * v
+    # half-wave symmetry: the fundamental over [0, 2π) is twice that over [0, π)
+    Fh = 2.0 / math.pi * np.sum(F * np.exp(-1j * tm)) * h
+    return complex(Fh / X)
+
+
+# ------------------------------------------------------------------------------------------------
+# harmonic balance of the loop
+# ------------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class _Loop:
+    """The rest-regime closed loop at the centred point, ready for parameter-substituted frequency responses."""
+    op: object
+    names: list
+    base: np.ndarray
+    f_const: tuple
+    v_max: float
+    x_lim: float
+    k_stop: float
+    gain_set: float
+    spring: object
+    spring_slope0: float
+    h0: float = 0.0          # static x_jp per volt of V_com [m/V]
+    k_net: float = 0.0       # net static armature stiffness per metre of nozzle travel [N·m/m]
+
+    def response(self, w, sigma0, sigma1, ks, k_f_add=0.0):
+        """Closed-loop phasors of _OUTPUTS per volt of V_set at ω for the given substitutions."""
+        p = self.base.copy()
+        ix = self.names.index
+        p[ix("sigma0")] = sigma0
+        p[ix("sigma1")] = sigma1
+        p[ix("K_p")] *= ks
+        p[ix("K_i")] *= ks
+        p[ix("K_f")] += k_f_add
+        op = dataclasses.replace(self.op, pvec=p)
+        J = jacobians(op, _OUTPUTS)
+        fx, fz, fu, gx, gz, gu, hx, hz, hu = (J[k] for k in ("f_x", "f_z", "f_u", "g_x", "g_z", "g_u",
+                                                             "h_x", "h_z", "h_u"))
+        iu = op.model.input_names.index("x_set_c0")
+        Kx, Ku = np.linalg.solve(gz, gx), np.linalg.solve(gz, gu[:, [iu]])
+        A, B = fx - fz @ Kx, fu[:, [iu]] - fz @ Ku
+        C, D = hx - hz @ Kx, hu[:, [iu]] - hz @ Ku
+        Xs = np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B)
+        Y = (C @ Xs + D).ravel() / self.gain_set           # per volt of V_set (x_set = V_set/G)
+        return dict(zip(_OUTPUTS, Y))
+
+
+def _loop(conditions, params, model_options):
+    opts = dict(model_options or {})
+    law = opts.get("friction_law", "lugre")
+    if law != "lugre":
+        raise ValueError(f"describing_response needs the LuGre friction (friction_law 'lugre'), got '{law}'")
+    op = operating_point(conditions, params, drive="closed", model_options=opts)
+    P = op.params
+    names = list(op.model.param_names)
+    fc = _friction_constants(P, op.signals["p1"], op.signals["p2"])
+    spring, slope0 = _spring_law(P, op.model.springs)
+    lp = _Loop(op=op, names=names, base=np.asarray(op.pvec, float).copy(), f_const=fc, v_max=P["v_max"],
+               x_lim=P["k_jp_sat"] * P["x_jp_max"], k_stop=P["K_stop_jp"], gain_set=float(set_gain(P)),
+               spring=spring, spring_slope0=slope0)
+    # static jet-pipe gain and net armature stiffness from the linear model itself: x_jp/V_com at 0.01 Hz
+    # with the flexure as is and stiffened by dK (h0 = c/k_net, h0' = c/(k_net + dK))
+    w0 = 2 * math.pi * 0.01
+    s0, s1 = fc[1], fc[2]
+    y = lp.response(w0, s0, s1, 1.0)
+    dk = 0.1 * P["K_f"]
+    y2 = lp.response(w0, s0, s1, 1.0, dk)
+    lp.h0 = float((y["x_jp"] / y["v_com"]).real)
+    lp.k_net = float(dk / (lp.h0 / (y2["x_jp"] / y2["v_com"]).real - 1.0))
+    return lp
+
+
+def _balance(lp: _Loop, w, A, tol=1e-6, max_iter=300):
+    """Harmonic balance at ω for set amplitude A [V]: (phasors, DF values, amplitudes, iterations, converged)."""
+    f_st, s0, s1, vd, s2, a_st, v_st = lp.f_const
+    sig0, sig1, ks, kc = s0, s1, 1.0, 0.0          # start: the small-signal (rest) loop
+    amps = None
+    converged = False
+    relax = 0.5
+    it = 0
+    for it in range(1, max_iter + 1):
+        Y = lp.response(w, sig0, sig1, ks)
+        new = np.maximum(np.array([abs(Y["x"]) * A, abs(Y["v_com"]) * A / ks]), 1e-300)
+        if amps is not None:
+            err = float(np.max(np.abs(np.log(new / amps))))
+            if err < tol:
+                converged = True
+                amps = new
+                break
+            # damped update in log amplitude; the relaxation shrinks if the iteration keeps oscillating
+            amps = np.exp((1 - relax) * np.log(amps) + relax * np.log(new))
+            if it % 50 == 0:
+                relax *= 0.5
+        else:
+            amps = new
+        X, U = amps
+        N = lugre_df(X, w, f_st, s0, s1, vd, s2, a_st, v_st)
+        # the spring cage acts on the same rod displacement as the bristles: its DF (less the rest
+        # slope already in the linear model) adds to the substituted σ₀
+        kc = static_df(lp.spring, X) - lp.spring_slope0
+        sig0, sig1 = N.real + kc, N.imag / w - s2
+        ks = jet_pipe_chain_df(U, lp.v_max, lp.h0, lp.k_net, lp.x_lim, lp.k_stop)
+    Y = lp.response(w, sig0, sig1, ks)
+    df = {"friction_stiffness_n_per_m": sig0 - kc, "friction_damping_ns_per_m": sig1 + s2,
+          "spring_stiffness_n_per_m": kc, "saturation_gain": saturation_df(abs(Y["v_com"]) * A / ks, lp.v_max),
+          "chain_gain": ks}
+    am = {"x_m": abs(Y["x"]) * A, "u_v": abs(Y["v_com"]) * A / ks, "x_jp_m": abs(Y["x_jp"]) * A,
+          "error_v": abs(Y["v_err"]) * A}
+    return Y, df, am, it, converged
+
+
+def _check_amplitude(amplitude_v, v_max=10.0):
+    a = float(amplitude_v)
+    if not (math.isfinite(a) and 0 < a <= v_max):
+        raise ValueError(f"amplitude_v = {amplitude_v!r} V is outside the valid range (0, {v_max:g}] V")
+    return a
+
+
+def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
+                        loop: str = "closed", model_options: dict | None = None) -> dict:
+    """Describing-function frequency response at set amplitude ``amplitude_v`` (see module docstring).
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Frequencies [Hz] (> 0).
+    amplitude_v : float
+        Set-point amplitude V_set [V] (0 < A ≤ v_max), as in the thesis's sine tests (5 V base case).
+    conditions : Conditions, optional
+        Fluid, temperature [K], supply / return pressure [Pa].
+    params : ParameterSet, optional
+    loop : {"closed", "open"}
+        ``"closed"``: x_volt/V_set; ``"open"``: the in-loop open loop V_F/B / err (thesis's OL).
+    model_options : dict, optional
+        Structural options (the friction law must be the default LuGre law).
+
+    Returns
+    -------
+    dict
+        ``f_hz``, ``mag_db``, ``phase_deg`` (unwrapped) and ``response`` (complex) of the chosen loop;
+        ``cl`` and ``ol`` (complex, both loops); ``amplitudes`` (per frequency: rod x_m, unsaturated PI
+        output u_v, jet pipe x_jp_m, error_v), ``df`` (per frequency: friction stiffness/damping, spring
+        stiffness, saturation_gain of u alone, chain_gain of saturation and stop), ``iterations``,
+        ``converged``, ``amplitude_v``, ``loop``.
+    """
+    if loop not in LOOPS:
+        raise ValueError(f"loop '{loop}' is unknown; valid: {', '.join(LOOPS)}")
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    if f.size == 0 or not np.all(np.isfinite(f)) or np.any(f <= 0) or np.any(f > 1e5):
+        raise ValueError(f"f_hz = {f_hz!r} must be frequencies in (0, 1e5] Hz")
+    lp = _loop(conditions, params, model_options)
+    A = _check_amplitude(amplitude_v, lp.v_max)
+    cl, ol, amps, dfs, its, conv = [], [], [], [], [], []
+    for fk in f:
+        Y, df, am, it, ok = _balance(lp, 2 * math.pi * fk, A)
+        cl.append(Y["x_volt"])
+        ol.append(Y["v_fb"] / Y["v_err"])
+        amps.append(am)
+        dfs.append(df)
+        its.append(it)
+        conv.append(ok)
+    cl, ol = np.array(cl), np.array(ol)
+    G = cl if loop == "closed" else ol
+    return {"f_hz": f, "mag_db": 20 * np.log10(np.abs(G)), "phase_deg": np.degrees(np.unwrap(np.angle(G))),
+            "response": G, "cl": cl, "ol": ol, "amplitudes": amps, "df": dfs, "iterations": its,
+            "converged": conv, "amplitude_v": A, "loop": loop}
+
+
+def describing_margins(amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
+                       model_options: dict | None = None, f_min: float = 1.0, f_max: float = 2000.0,
+                       points: int = 120) -> dict:
+    """Gain / phase margin, bandwidth and resonance peak of the DF response at one set amplitude.
+
+    The margins come from the in-loop DF open loop (each frequency with its own balanced amplitudes),
+    sampled on ``points`` log-spaced frequencies and interpolated (:func:`analysis.frequency.sampled_margins`);
+    the bandwidth is the last −3 dB crossing of the DF closed loop relative to its value at ``f_min``,
+    the peak its maximum relative to that value.  A DF margin is the margin of the loop *at that amplitude*:
+    the gain that would make the balanced loop oscillate, not a small-signal margin.
+
+    Returns
+    -------
+    dict
+        gain_margin_db, phase_margin_deg, gain_crossover_hz, phase_crossover_hz, bandwidth_hz,
+        resonance_peak_db, resonance_hz, amplitude_v, all_converged.
+    """
+    from .frequency import sampled_bandwidth, sampled_margins
+    if not (0 < f_min < f_max <= 1e5):
+        raise ValueError(f"frequency range [{f_min!r}, {f_max!r}] Hz is invalid; valid: 0 < f_min < f_max <= 1e5")
+    if not (isinstance(points, (int, np.integer)) and 8 <= points <= 5000):
+        raise ValueError(f"points = {points!r} is outside the valid range 8..5000")
+    f = np.logspace(math.log10(f_min), math.log10(f_max), int(points))
+    r = describing_response(f, amplitude_v, conditions, params, "closed", model_options)
+    out = sampled_margins(f, r["ol"])
+    out["bandwidth_hz"] = sampled_bandwidth(f, r["cl"])
+    rel = 20 * np.log10(np.abs(r["cl"]) / abs(r["cl"][0]))
+    k = int(np.argmax(rel))
+    out["resonance_peak_db"] = float(rel[k])
+    out["resonance_hz"] = float(f[k])
+    out["amplitude_v"] = r["amplitude_v"]
+    out["all_converged"] = bool(all(r["converged"]))
+    return out
