@@ -120,14 +120,23 @@ def static_df(force, X, n=4000):
 
 
 def _spring_law(P, arrangement):
-    """Vectorised centring-spring force F(x) [N] of the model (:func:`ehsa_sym.actuator.spring_force`)."""
+    """Centring-spring force F(x) [N] of the model (:func:`ehsa_sym.actuator.spring_force`), tabulated once
+    (odd law: x ≥ 0) densely across the cage clearance and its contact corner, coarsely on the straight
+    spring branch beyond, and interpolated linearly; and its slope at x = 0."""
     import casadi as ca
     xs = ca.SX.sym("x")
-    fn = ca.Function("spring", [xs], [actuator.spring_force(P, xs, arrangement)])
-    dfn = ca.Function("spring_slope", [xs], [ca.jacobian(actuator.spring_force(P, xs, arrangement), xs)])
+    law = actuator.spring_force(P, xs, arrangement)
+    fn = ca.Function("spring", [xs], [law])
+    dfn = ca.Function("spring_slope", [xs], [ca.jacobian(law, xs)])
+    corner = P["c_cage"] + P["F_spring0"] / P["K_cage"] + 20 * P["w_cage"]
+    if arrangement == "opposed":
+        corner = P["F_spring0"] / P["K_spring"] + 20 * P["w_spring"]
+    grid = np.unique(np.concatenate([np.linspace(0.0, 2 * corner, 4001), np.geomspace(2 * corner, 1.0, 400)]))
+    table = np.array(fn(ca.DM(grid.reshape(1, -1)))).ravel()
 
-    def force(x):      # a 1×n row is evaluated element-wise by CasADi
-        return np.array(fn(ca.DM(np.atleast_1d(np.asarray(x, float)).reshape(1, -1)))).ravel()
+    def force(x):
+        x = np.asarray(x, float)
+        return np.sign(x) * np.interp(np.abs(x), grid, table)
     return force, float(dfn(0.0))
 
 
@@ -156,7 +165,7 @@ def lugre_df(X, omega, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck, v_str
         raise ValueError(f"lugre_df needs X > 0 and omega > 0 (got X = {X!r}, omega = {w!r})")
     bmax = sigma0 * X / f_st                      # largest rate of the bristle decay per radian
     if n is None:
-        n = int(min(max(2000, math.pi * bmax / 0.02), 400000))
+        n = int(min(max(2000, math.pi * bmax / 0.05), 20000))
     th = np.linspace(0.0, math.pi, n + 1)
     h = th[1] - th[0]
     tm = th[:-1] + 0.5 * h                        # interval midpoints (frozen coefficients)
@@ -212,23 +221,59 @@ class _Loop:
     h0: float = 0.0          # static x_jp per volt of V_com [m/V]
     k_net: float = 0.0       # net static armature stiffness per metre of nozzle travel [N·m/m]
 
-    def response(self, w, sigma0, sigma1, ks, k_f_add=0.0):
-        """Closed-loop phasors of _OUTPUTS per volt of V_set at ω for the given substitutions."""
-        p = self.base.copy()
-        ix = self.names.index
-        p[ix("sigma0")] = sigma0
-        p[ix("sigma1")] = sigma1
-        p[ix("K_p")] *= ks
-        p[ix("K_i")] *= ks
-        p[ix("K_f")] += k_f_add
+    _mats: tuple = ()        # reduced (A, B, C, D) at the base point and their parameter derivatives
+
+    _SUBST = ("sigma0", "sigma1", "K_p", "K_i", "K_f")
+
+    def _reduced(self, p):
         op = dataclasses.replace(self.op, pvec=p)
         J = jacobians(op, _OUTPUTS)
         fx, fz, fu, gx, gz, gu, hx, hz, hu = (J[k] for k in ("f_x", "f_z", "f_u", "g_x", "g_z", "g_u",
                                                              "h_x", "h_z", "h_u"))
         iu = op.model.input_names.index("x_set_c0")
         Kx, Ku = np.linalg.solve(gz, gx), np.linalg.solve(gz, gu[:, [iu]])
-        A, B = fx - fz @ Kx, fu[:, [iu]] - fz @ Ku
-        C, D = hx - hz @ Kx, hu[:, [iu]] - hz @ Ku
+        return (fx - fz @ Kx, fu[:, [iu]] - fz @ Ku, hx - hz @ Kx, hu[:, [iu]] - hz @ Ku)
+
+    def prepare(self):
+        """Reduced linear model and its (exact, affine) dependence on the substituted parameters.
+
+        At the centred point each of σ₀, σ₁, K_p, K_i, K_f enters the Jacobians linearly and no algebraic
+        equation, so the reduced (A, B, C, D) are affine in them: one Jacobian per parameter gives them
+        all.  The affinity is checked on a combined step (a ValueError if a model change breaks it).
+        """
+        ix = self.names.index
+        base = self._reduced(self.base)
+        derivs = []
+        for name in self._SUBST:
+            p = self.base.copy()
+            step = max(abs(p[ix(name)]), 1.0)
+            p[ix(name)] += step
+            derivs.append(tuple((m1 - m0) / step for m1, m0 in zip(self._reduced(p), base)))
+        self._mats = (base, derivs)
+        # affinity check on a combined step
+        p = self.base.copy()
+        d = np.array([0.7 * max(abs(self.base[ix(n)]), 1.0) for n in self._SUBST])
+        for n, dv in zip(self._SUBST, d):
+            p[ix(n)] += dv
+        exact = self._reduced(p)
+        pred = self._matrices(d)
+        for m_e, m_p in zip(exact, pred):
+            scale = max(float(np.max(np.abs(m_e))), 1e-300)
+            if float(np.max(np.abs(m_e - m_p))) > 1e-8 * scale:
+                raise ValueError("the substituted parameters do not enter the linear model affinely at this "
+                                 "point; the describing-function loop cannot be built")
+
+    def _matrices(self, delta):
+        base, derivs = self._mats
+        return tuple(m0 + sum(dv * dm[k] for dv, dm in zip(delta, derivs)) for k, m0 in enumerate(base))
+
+    def response(self, w, sigma0, sigma1, ks, k_f_add=0.0):
+        """Closed-loop phasors of _OUTPUTS per volt of V_set at ω for the given substitutions."""
+        ix = self.names.index
+        b = self.base
+        delta = (sigma0 - b[ix("sigma0")], sigma1 - b[ix("sigma1")], (ks - 1) * b[ix("K_p")],
+                 (ks - 1) * b[ix("K_i")], k_f_add)
+        A, B, C, D = self._matrices(delta)
         Xs = np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B)
         Y = (C @ Xs + D).ravel() / self.gain_set           # per volt of V_set (x_set = V_set/G)
         return dict(zip(_OUTPUTS, Y))
@@ -247,6 +292,7 @@ def _loop(conditions, params, model_options):
     lp = _Loop(op=op, names=names, base=np.asarray(op.pvec, float).copy(), f_const=fc, v_max=P["v_max"],
                x_lim=P["k_jp_sat"] * P["x_jp_max"], k_stop=P["K_stop_jp"], gain_set=float(set_gain(P)),
                spring=spring, spring_slope0=slope0)
+    lp.prepare()
     # static jet-pipe gain and net armature stiffness from the linear model itself: x_jp/V_com at 0.01 Hz
     # with the flexure as is and stiffened by dK (h0 = c/k_net, h0' = c/(k_net + dK))
     w0 = 2 * math.pi * 0.01
@@ -259,42 +305,51 @@ def _loop(conditions, params, model_options):
     return lp
 
 
-def _balance(lp: _Loop, w, A, tol=1e-6, max_iter=300):
-    """Harmonic balance at ω for set amplitude A [V]: (phasors, DF values, amplitudes, iterations, converged)."""
+def _balance(lp: _Loop, w, A, tol=1e-5, max_iter=60):
+    """Harmonic balance at ω for set amplitude A [V]: (phasors, DF values, amplitudes, iterations, converged).
+
+    Unknowns: the rod amplitude X and the unsaturated PI-output amplitude U.  A damped fixed-point
+    iteration in log amplitude from the small-signal loop; if it has not settled after ``max_iter`` steps
+    (near the onset of saturation it can cycle), Powell's hybrid method on the same log residual.
+    """
+    from scipy.optimize import root
     f_st, s0, s1, vd, s2, a_st, v_st = lp.f_const
-    sig0, sig1, ks, kc = s0, s1, 1.0, 0.0          # start: the small-signal (rest) loop
-    amps = None
-    converged = False
-    relax = 0.5
-    it = 0
-    for it in range(1, max_iter + 1):
-        Y = lp.response(w, sig0, sig1, ks)
-        new = np.maximum(np.array([abs(Y["x"]) * A, abs(Y["v_com"]) * A / ks]), 1e-300)
-        if amps is not None:
-            err = float(np.max(np.abs(np.log(new / amps))))
-            if err < tol:
-                converged = True
-                amps = new
-                break
-            # damped update in log amplitude; the relaxation shrinks if the iteration keeps oscillating
-            amps = np.exp((1 - relax) * np.log(amps) + relax * np.log(new))
-            if it % 50 == 0:
-                relax *= 0.5
-        else:
-            amps = new
+
+    def subst(amps):
         X, U = amps
         N = lugre_df(X, w, f_st, s0, s1, vd, s2, a_st, v_st)
         # the spring cage acts on the same rod displacement as the bristles: its DF (less the rest
         # slope already in the linear model) adds to the substituted σ₀
         kc = static_df(lp.spring, X) - lp.spring_slope0
-        sig0, sig1 = N.real + kc, N.imag / w - s2
         ks = jet_pipe_chain_df(U, lp.v_max, lp.h0, lp.k_net, lp.x_lim, lp.k_stop)
-    Y = lp.response(w, sig0, sig1, ks)
+        return N.real + kc, N.imag / w - s2, ks, kc
+
+    def amplitudes(sub):
+        Y = lp.response(w, sub[0], sub[1], sub[2])
+        return Y, np.maximum(np.array([abs(Y["x"]) * A, abs(Y["v_com"]) * A / sub[2]]), 1e-300)
+
+    _, amps = amplitudes((s0, s1, 1.0, 0.0))          # start: the small-signal (rest) loop
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        _, new = amplitudes(subst(amps))
+        if float(np.max(np.abs(np.log(new / amps)))) < tol:
+            converged, amps = True, new
+            break
+        amps = np.exp(0.5 * np.log(amps) + 0.5 * np.log(new))
+    if not converged:
+        def resid(y):
+            return np.log(amplitudes(subst(np.exp(y)))[1]) - y
+        sol = root(resid, np.log(amps), method="hybr", options={"xtol": tol * 1e-2})
+        it += int(sol.nfev)
+        if np.all(np.isfinite(sol.x)) and float(np.max(np.abs(resid(sol.x)))) < tol:
+            converged, amps = True, np.exp(sol.x)
+    sub = subst(amps)
+    Y, _ = amplitudes(sub)
+    sig0, sig1, ks, kc = sub
     df = {"friction_stiffness_n_per_m": sig0 - kc, "friction_damping_ns_per_m": sig1 + s2,
-          "spring_stiffness_n_per_m": kc, "saturation_gain": saturation_df(abs(Y["v_com"]) * A / ks, lp.v_max),
-          "chain_gain": ks}
-    am = {"x_m": abs(Y["x"]) * A, "u_v": abs(Y["v_com"]) * A / ks, "x_jp_m": abs(Y["x_jp"]) * A,
-          "error_v": abs(Y["v_err"]) * A}
+          "spring_stiffness_n_per_m": kc, "saturation_gain": saturation_df(amps[1], lp.v_max), "chain_gain": ks}
+    am = {"x_m": float(amps[0]), "u_v": float(amps[1]), "x_jp_m": abs(Y["x_jp"]) * A, "error_v": abs(Y["v_err"]) * A}
     return Y, df, am, it, converged
 
 
