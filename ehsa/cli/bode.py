@@ -7,6 +7,13 @@ margin and crossovers) always come from the open loop err → V_F/B, the
 bandwidth from the closed loop V_set → x_volt, and the poles are those of the
 loop that is plotted (``--loop``).  For the jet pipe (i_sv → x_jp) there is no
 loop: the margins are null and the bandwidth is that of x_jp/i_sv.
+
+``--regime`` chooses what the linear method describes: ``rest`` (default, the
+exact linearisation at rest, pre-sliding seal), ``sliding`` (the seal acting only
+through its slope, as on a sliding rod) or ``describing`` (the describing-function
+response at the set amplitude ``--amplitude``: friction, spring cage, PI
+saturation and jet-pipe stop replaced by their describing functions frequency by
+frequency, ``analysis.describing``).  The JSON adds ``regime`` and ``amplitude``.
 """
 from __future__ import annotations
 
@@ -45,7 +52,9 @@ def frequencies_from(args):
     return default_frequencies(args.points, args.f_min, args.f_max)
 
 
-EXAMPLES = ['ehsa bode --loop closed --method linear', 'ehsa bode --loop closed --method both --points 20 --json']   # shown by --help
+EXAMPLES = ['ehsa bode --loop closed --method linear', 'ehsa bode --loop closed --method both --points 20 --json',
+            'ehsa bode --loop open --regime sliding',
+            'ehsa bode --loop closed --regime describing --amplitude 0.2 --method both --points 8']   # shown by --help
 
 
 def add_parser(sub):
@@ -54,6 +63,13 @@ def add_parser(sub):
                    help="open loop (err → V_F/B), closed loop (V_set → x_volt) or jet pipe (i_sv → x_jp)")
     p.add_argument("--method", choices=["linear", "nonlinear", "both"], default="linear",
                    help="exact linearisation, nonlinear sine tests, or both overlaid (default linear)")
+    p.add_argument("--regime", choices=["rest", "sliding", "describing"], default="rest",
+                   help="small-signal regime of the linear method: rest (pre-sliding seal, default), sliding "
+                        "(seal friction through its slope only) or describing (describing-function response "
+                        "at the set amplitude --amplitude)")
+    p.add_argument("--amplitude", type=finite, default=None, metavar="V",
+                   help="set-point amplitude [V] of the describing-function response (default: "
+                        "--amplitude-volts, 5 V); also used for the nonlinear overlay of --method both")
     p.add_argument("--amplitude-volts", type=finite, default=5.0, metavar="A",
                    help="sine amplitude of V_set [V] for the nonlinear tests (default 5, the thesis's base case)")
     p.add_argument("--amplitude-ma", type=finite, default=8.0, metavar="I",
@@ -81,26 +97,41 @@ def _check_args(args):
         raise ValueError(f"--x-set {args.x_set:g} mm is outside the valid range [-3.35, 3.35] mm (the half stroke)")
     if not 0 < args.amplitude_ma <= 20:
         raise ValueError(f"--amplitude-ma {args.amplitude_ma:g} is outside the valid range (0, 20] mA")
+    if args.amplitude is not None:
+        if args.regime != "describing":
+            raise ValueError(f"--amplitude {args.amplitude:g} is only meaningful with --regime describing "
+                             f"(got --regime {args.regime}); the nonlinear sine amplitude is --amplitude-volts")
+        if not 0 < args.amplitude <= 10:
+            raise ValueError(f"--amplitude {args.amplitude:g} is outside the valid range (0, 10] V")
+    if args.regime == "describing":
+        if args.loop == "jet-pipe":
+            raise ValueError("--regime describing is for the position loop: valid --loop open or closed, "
+                             "not jet-pipe")
+        if args.x_set != 0:
+            raise ValueError(f"--x-set {args.x_set:g} mm: --regime describing is about the centred point; "
+                             f"valid --x-set 0")
 
 
 # ------------------------------------------------------------------------------------------------
 # computation
 # ------------------------------------------------------------------------------------------------
 
-def linear_analysis(loop, cond, params, x_set=0.0):
-    """(plotted StateSpace, margins dict) for ``loop`` at the operating point."""
-    from analysis.linearise import closed_loop, jet_pipe, open_loop, operating_point
+def linear_analysis(loop, cond, params, x_set=0.0, regime="rest"):
+    """(plotted StateSpace, margins dict) for ``loop`` at the operating point, in ``regime`` (rest/sliding)."""
+    from analysis.linearise import closed_loop, jet_pipe, open_loop, operating_point, regime_options
     from analysis.margins import analyse
-    op_cl = operating_point(cond, params, x_set=x_set, drive="closed")
-    T = closed_loop(op=op_cl)
+    opts = regime_options(regime)
+    op_cl = operating_point(cond, params, x_set=x_set, drive="closed", model_options=opts)
+    T = closed_loop(op=op_cl, regime=regime)
     mT = analyse(T, loop=False)
     if loop == "jet-pipe":
-        J = jet_pipe(op=operating_point(cond, params, x_set=x_set, drive="current"))
+        J = jet_pipe(op=operating_point(cond, params, x_set=x_set, drive="current", model_options=opts),
+                     regime=regime)
         mJ = analyse(J, loop=False)
         d = mJ.to_dict()
         d.update(_jet_pipe_requirement(J))
         return J, d, None
-    L = open_loop(op=operating_point(cond, params, x_set=x_set, drive="open"))
+    L = open_loop(op=operating_point(cond, params, x_set=x_set, drive="open", model_options=opts), regime=regime)
     mL = analyse(L, loop=True)
     d = mL.to_dict()
     # bandwidth and resonance always from the closed loop; poles of the plotted loop
@@ -110,6 +141,34 @@ def linear_analysis(loop, cond, params, x_set=0.0):
     d["poles"] = (mT if loop == "closed" else mL).poles
     d["closed_loop_stable"] = mT.stable_poles
     return (T if loop == "closed" else L), d, op_cl
+
+
+def describing_analysis(loop, cond, params, amplitude, f_min, f_max, points=160):
+    """(f [Hz], complex DF response of ``loop``, margins dict) at set amplitude ``amplitude`` [V].
+
+    Margins from the in-loop DF open loop, bandwidth and resonance from the DF closed loop, all sampled on
+    ``points`` log-spaced frequencies over [min(f_min, 1 Hz), max(f_max, 2 kHz)] so that the crossovers
+    are found whatever the plotted range.
+    """
+    from analysis.describing import describing_response
+    from analysis.frequency import sampled_bandwidth, sampled_margins
+    lo, hi = min(f_min, 1.0), max(f_max, 2000.0)
+    f = np.logspace(math.log10(lo), math.log10(hi), points)
+    r = describing_response(f, amplitude, cond, params, loop="closed")
+    d = {k: None for k in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz")}
+    d.update(sampled_margins(f, r["ol"]))
+    d["bandwidth_hz"] = sampled_bandwidth(f, r["cl"])
+    rel = 20 * np.log10(np.abs(r["cl"]) / abs(r["cl"][0]))
+    k = int(np.argmax(rel))
+    d["resonance_peak_db"], d["resonance_hz"] = float(rel[k]), float(f[k])
+    d["describing"] = {"n_points": int(points), "f_min_hz": lo, "f_max_hz": hi,
+                       "n_not_converged": int(sum(1 for c in r["converged"] if not c)),
+                       "not_converged_hz": [float(fk) for fk, c in zip(f, r["converged"]) if not c],
+                       "saturated_from_hz": next((float(fk) for fk, a in zip(f, r["amplitudes"])
+                                                  if a["u_v"] > 10.0), None)}
+    G = r["cl"] if loop == "closed" else r["ol"]
+    keep = (f >= f_min) & (f <= f_max)
+    return f[keep], G[keep], d
 
 
 def _jet_pipe_requirement(J):
@@ -240,19 +299,37 @@ def run(args) -> int:
     params = params_from(args)
     loop = args.loop
     out = Path(args.out)
-    result = {"loop": loop, "method": args.method, "conditions": {
+    amplitude = (args.amplitude if args.amplitude is not None else args.amplitude_volts) \
+        if args.regime == "describing" else None
+    if amplitude is not None:
+        args.amplitude_volts = amplitude          # the nonlinear overlay at the same set amplitude
+    result = {"loop": loop, "method": args.method, "regime": args.regime, "amplitude": amplitude, "conditions": {
         "fluid": cond.fluid, "temperature_c": args.temperature, "supply_pressure_pa": cond.supply_pressure,
         "return_pressure_pa": cond.return_pressure}, "x_set_m": args.x_set * 1e-3}
     curves = []
     f_lin = np.logspace(math.log10(args.f_min), math.log10(args.f_max), 600)
     # the linear analysis is cheap; it also supplies the poles for the nonlinear method
-    sys_lin, lin, op = linear_analysis(loop, cond, params, x_set=args.x_set * 1e-3)
-    if args.method in ("linear", "both"):
+    lin_regime = "rest" if args.regime == "describing" else args.regime
+    sys_lin, lin, op = linear_analysis(loop, cond, params, x_set=args.x_set * 1e-3, regime=lin_regime)
+    if args.regime == "describing" and args.method in ("linear", "both"):
+        f_df, G_df, dfm = describing_analysis(loop, cond, params, amplitude, args.f_min, args.f_max)
+        curves.append({"f": f_df, "G": G_df, "label": f"describing function, {amplitude:g} V", "color": "tab:blue"})
+        result.update({k: None for k in ("main_gain_crossover_hz", "main_phase_margin_deg", "gain_crossovers_hz",
+                                         "phase_margins_deg", "phase_crossovers_hz", "gain_margins_db",
+                                         "stability_margin", "stability_margin_hz", "bandwidth_first_hz",
+                                         "bandwidth_crossings_hz", "peaks", "dc_gain", "pole_states",
+                                         "all_poles")})
+        result.update(dfm)
+        result["poles"] = lin["poles"]
+        result["closed_loop_stable"] = lin.get("closed_loop_stable")
+        result["poles_note"] = "poles of the small-signal (rest) linearisation; a describing function has none"
+    elif args.method in ("linear", "both"):
         from analysis.margins import default_grid, frequency_response
         # add the refinement points around lightly damped poles and zeros so that narrow features are drawn
         fg = default_grid(sys_lin) / (2 * math.pi)
         f_lin = np.union1d(f_lin, fg[(fg >= args.f_min) & (fg <= args.f_max)])
-        curves.append({"f": f_lin, "G": frequency_response(sys_lin, 2 * math.pi * f_lin), "label": "linearised",
+        curves.append({"f": f_lin, "G": frequency_response(sys_lin, 2 * math.pi * f_lin),
+                       "label": "linearised" if args.regime == "rest" else f"linearised, {args.regime}",
                        "color": "tab:blue"})
         result.update(lin)
     nl = None
@@ -275,13 +352,15 @@ def run(args) -> int:
             result["poles"] = lin["poles"]
             result["poles_note"] = "poles of the linearised model at the operating point"
     title = (f"{LOOP_TITLES[loop]} — {cond.fluid}, {args.temperature:g} °C, Ps {cond.supply_pressure / 1e6:g} MPa"
-             + (f", x_set {args.x_set:g} mm" if args.x_set else ""))
+             + (f", x_set {args.x_set:g} mm" if args.x_set else "")
+             + ("" if args.regime == "rest" else f", regime {args.regime}")
+             + (f" at {amplitude:g} V" if amplitude is not None else ""))
     hl = [(0.0, "0 dB")] if loop == "open" else [(-3.0, "−3 dB")]
     ph_lines = [-180.0] if loop == "open" else [-90.0]
     marks = []
     if loop == "open" and args.method != "nonlinear":
-        marks = [(lin.get("main_gain_crossover_hz"), "gain crossover"),
-                 (lin.get("phase_crossover_hz"), "phase crossover")]
+        marks = [(result.get("main_gain_crossover_hz") or result.get("gain_crossover_hz"), "gain crossover"),
+                 (result.get("phase_crossover_hz"), "phase crossover")]
     elif loop != "open":
         bw = result.get("bandwidth_hz")
         marks = [(bw, "−3 dB bandwidth")]
@@ -337,7 +416,9 @@ def _write_csv(path, curves):
 
 
 def _print_summary(r, loop, args):
-    print(f"{LOOP_TITLES[loop]}  ({r['method']})")
+    reg = "" if r.get("regime", "rest") == "rest" else f", regime {r['regime']}"
+    amp = "" if r.get("amplitude") is None else f" at {r['amplitude']:g} V"
+    print(f"{LOOP_TITLES[loop]}  ({r['method']}{reg}{amp})")
     if loop != "jet-pipe":
         print(f"gain margin            {_fmt(r.get('gain_margin_db'), '.2f', 'dB')}"
               f"  at {_fmt(r.get('phase_crossover_hz'), '.2f', 'Hz')}")
@@ -373,7 +454,14 @@ def _print_summary(r, loop, args):
             print(f"  PI output saturates from {nl['saturated_from_hz']:.3g} Hz")
         for fl in nl.get("failures", []):
             print(f"  failed at {fl['f_hz']:.4g} Hz: {fl['error']}")
+    dsc = r.get("describing")
+    if dsc:
+        sat = dsc.get("saturated_from_hz")
+        print(f"describing function: {dsc['n_points']} frequencies {dsc['f_min_hz']:g}–{dsc['f_max_hz']:g} Hz, "
+              f"{dsc['n_not_converged']} not converged" + (f"; PI output saturates from {sat:.3g} Hz" if sat else ""))
     poles = r.get("poles") or []
+    if r.get("poles_note"):
+        print(f"({r['poles_note']})")
     print(f"poles ({len(poles)}):")
     for p in poles:
         if p["im"] < 0:
