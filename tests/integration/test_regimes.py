@@ -48,3 +48,106 @@ def test_regime_must_match_the_operating_point():
     op = operating_point(drive="open")
     with pytest.raises(ValueError, match="regime 'sliding' needs an operating point"):
         open_loop(op=op, regime="sliding")
+
+
+# ------------------------------------------------------------------------------------------------
+# describing function against the nonlinear sine sweep (thesis method: closed loop driven by V_set,
+# in-loop open loop V_F/B / err from the same run; analysis.frequency)
+# ------------------------------------------------------------------------------------------------
+
+AMPLITUDES = (0.02, 0.2, 5.0)       # small (6 µm of rod, pre-sliding), intermediate (57 µm), the thesis's 5 V
+FREQS = (5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 300.0, 420.0)   # up to the phase crossover (425–446 Hz)
+TOL_DB, TOL_DEG = 1.0, 10.0
+
+
+def _gap(G_ref, G):
+    r = np.asarray(G, complex) / np.asarray(G_ref, complex)
+    return 20 * np.log10(np.abs(r)), np.degrees(np.angle(r))
+
+
+@pytest.fixture(scope="module")
+def sweeps():
+    """Nonlinear sine sweeps at the three amplitudes (≈ 20 s serial), computed once for the module."""
+    from analysis.frequency import frequency_response
+    out = {}
+    for a in AMPLITUDES:
+        d = frequency_response(FREQS, a, on_error="raise")
+        out[a] = d
+    return out
+
+
+def _describing(a):
+    from analysis.describing import describing_response
+    r = describing_response(FREQS, a)
+    assert all(r["converged"])
+    return r
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("amplitude", AMPLITUDES)
+def test_describing_closed_loop_matches_the_sine_sweep(sweeps, amplitude):
+    db, deg = _gap(sweeps[amplitude]["cl"], _describing(amplitude)["cl"])
+    assert np.max(np.abs(db)) < TOL_DB, dict(zip(FREQS, np.round(db, 2)))
+    assert np.max(np.abs(deg)) < TOL_DEG, dict(zip(FREQS, np.round(deg, 1)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("amplitude", [
+    0.02, 0.2,
+    pytest.param(5.0, marks=pytest.mark.xfail(strict=True, reason=(
+        "at the onset of PI saturation (10-15 Hz at 5 V) the error has a 34 % third harmonic and the "
+        "jet-pipe flow gain falls by ~25 % at full deflection (receiver capture, not described): the "
+        "in-loop OL = V_F/B / err, with |OL| ≈ 12 (21 dB) dividing by a small error, is off by 4.6 dB "
+        "at 10 Hz, while the closed loop agrees within 0.2 dB / 2°; from 20 Hz on both agree")))])
+def test_describing_open_loop_matches_the_sine_sweep(sweeps, amplitude):
+    db, deg = _gap(sweeps[amplitude]["ol"], _describing(amplitude)["ol"])
+    assert np.max(np.abs(db)) < TOL_DB, dict(zip(FREQS, np.round(db, 2)))
+    assert np.max(np.abs(deg)) < TOL_DEG, dict(zip(FREQS, np.round(deg, 1)))
+
+
+@pytest.mark.slow
+def test_linearisations_miss_the_sweep_where_the_describing_function_holds(sweeps):
+    """The reason for the describing function: at 0.2 V the rest linearisation is 7.5 dB off the in-loop
+    open loop at 5 Hz (the spring cage's preload and the sliding seal), and at 5 V the closed loop is
+    12–31 dB below the linearisation from 50 Hz on, the PI output being saturated."""
+    from analysis.margins import frequency_response as lin_fr
+    w = 2 * np.pi * np.array(FREQS)
+    L = lin_fr(open_loop(), w)
+    T = lin_fr(closed_loop(), w)
+    db, _ = _gap(sweeps[0.2]["ol"], L)
+    assert abs(db[0]) > 5.0
+    db5, _ = _gap(sweeps[5.0]["cl"], T)
+    assert np.min(db5[3:]) > 10.0          # linear |T| above the nonlinear one by > 10 dB from 50 Hz
+
+
+def test_describing_fast_check():
+    """Default-tier check (a few sine tests): 0.2 V at 50 Hz and at 300 Hz (PI output saturated), 5 V at
+    50 Hz (rate-limited) — closed and in-loop open loop within 1 dB / 10°."""
+    from analysis.describing import describing_response
+    from analysis.frequency import frequency_response
+    for a, fs in ((0.2, (50.0, 300.0)), (5.0, (50.0,))):
+        nl = frequency_response(fs, a, on_error="raise")
+        df = describing_response(fs, a)
+        assert all(df["converged"])
+        for key in ("cl", "ol"):
+            db, deg = _gap(nl[key], df[key])
+            assert np.max(np.abs(db)) < TOL_DB, (a, key, db)
+            assert np.max(np.abs(deg)) < TOL_DEG, (a, key, deg)
+        if a == 0.2:
+            assert nl["points"][1]["saturated"]           # the check does cover a saturated point
+
+
+def test_rest_regime_matches_the_sweep_at_its_own_amplitude():
+    """The rest linearisation in its own regime: 0.2 mV (0.06 µm of rod, far inside pre-sliding).  Already at
+    2 mV (0.7 µm) the bristle stiffness is 1.8 % below σ₀ near the 420 Hz phase crossover, and the closed
+    loop there, near its resonance, is 0.46 dB above the rest linearisation (the describing function
+    follows it to 0.001 dB)."""
+    from analysis.frequency import frequency_response
+    from analysis.margins import frequency_response as lin_fr
+    fs = (5.0, 100.0, 420.0)
+    nl = frequency_response(fs, 0.0002, on_error="raise")
+    w = 2 * np.pi * np.array(fs)
+    for key, sys in (("cl", closed_loop()), ("ol", open_loop())):
+        db, deg = _gap(nl[key], lin_fr(sys, w))
+        assert np.max(np.abs(db)) < 0.1, (key, db)
+        assert np.max(np.abs(deg)) < 1.0, (key, deg)
