@@ -152,3 +152,44 @@ def test_rest_regime_matches_the_sweep_at_its_own_amplitude():
         db, deg = _gap(nl[key], lin_fr(sys, w))
         assert np.max(np.abs(db)) < 0.1, (key, db)
         assert np.max(np.abs(deg)) < 1.0, (key, deg)
+
+
+# ------------------------------------------------------------------------------------------------
+# CLI: ehsa bode --regime / --amplitude
+# ------------------------------------------------------------------------------------------------
+
+def test_cli_bode_regimes(tmp_path, capsys):
+    """In-process CLI (ehsa.cli.main): the JSON keeps its keys and adds regime and amplitude; bad
+    regime/amplitude combinations are one line on stderr and exit 2."""
+    import json
+
+    from ehsa.cli import main
+    base = None
+    for regime, extra in (("rest", []), ("sliding", []), ("describing", ["--amplitude", "0.2"])):
+        capsys.readouterr()
+        rc = main(["bode", "--loop", "open", "--regime", regime, *extra, "--json", "--out", str(tmp_path / regime)])
+        out = capsys.readouterr()
+        assert rc == 0, out.err
+        d = json.loads(out.out)
+        if base is None:
+            base = set(d)
+        assert base - {"regime", "amplitude"} <= set(d)          # every key of the rest regime is kept
+        assert d["regime"] == regime
+        if regime == "rest":
+            assert d["amplitude"] is None and d["gain_margin_db"] == pytest.approx(6.0, abs=0.05)
+        elif regime == "sliding":
+            assert d["amplitude"] is None and d["phase_margin_deg"] == pytest.approx(49.4, abs=0.1)
+        else:
+            # DF at 0.2 V: GM 8.4 dB, PM 61.2° (nonlinear sweep: 8.43 dB, 61.9°)
+            assert d["amplitude"] == 0.2
+            assert d["gain_margin_db"] == pytest.approx(8.4, abs=0.15)
+            assert d["phase_margin_deg"] == pytest.approx(61.2, abs=0.5)
+            assert d["describing"]["n_not_converged"] == 0
+    for bad in (["--amplitude", "0.2"], ["--regime", "describing", "--amplitude", "0"],
+                ["--regime", "describing", "--loop", "jet-pipe"], ["--regime", "describing", "--x-set", "1"],
+                ["--regime", "moving"]):
+        capsys.readouterr()
+        rc = main(["bode", *bad, "--out", str(tmp_path / "x")])
+        err = capsys.readouterr().err
+        assert rc == 2, (bad, err)
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, (bad, err)
