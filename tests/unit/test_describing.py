@@ -11,7 +11,7 @@ import pytest
 from analysis.describing import (coulomb_df, describing_margins, describing_response, jet_pipe_chain_df, lugre_df,
                                  saturation_df, static_df)
 
-# LuGre constants of the registry at the centred point (F_st from the seal law at p1 = p2 ≈ 8.6 MPa)
+# LuGre constants of the registry at the centred point (F_st from the seal law at p1 = p2 ≈ 2.4 MPa, 20 °C, 17 MPa)
 F_ST, S0, S1, VD, S2, A_ST, V_ST = 18.3924, 1e6, 700.0, 2e-3, 1e-4, 0.2, 0.02
 
 
