@@ -1,7 +1,7 @@
 """Describing-function frequency response of the closed loop at a given set amplitude (thesis §3.2).
 
 The sine-input describing function (DF) of a nonlinearity is the complex ratio of the fundamental of its
-output to its sinusoidal input.  Here the three hard nonlinearities of the loop are replaced by their DFs
+output to its sinusoidal input.  Here the hard nonlinearities of the loop are replaced by their DFs
 at the amplitude their input actually has at each test frequency, and everything else is the exact
 linearisation at the centred operating point (:mod:`analysis.linearise`, rest regime):
 
@@ -23,17 +23,20 @@ linearisation at the centred operating point (:mod:`analysis.linearise`, rest re
   pass it.  The conditional integration of the anti-windup is not described (its effect on the
   fundamental is small above the PI corner K_i/K_p, 0.006 Hz), nor the stop's contact damper.
 
-The amplitudes (X at the rod, |u| at the PI, X_jp at the jet pipe) depend on the DFs: at each frequency
-they are found by a damped fixed-point iteration (harmonic balance: the amplitudes of the linear loop with
-the DFs are the amplitudes the DFs were evaluated at).  The open loop reported is the in-loop one of the
+The amplitudes (X at the rod, |u| at the PI) depend on the DFs: at each frequency they are found by a
+damped fixed-point iteration, with Powell's hybrid method where it cycles (harmonic balance: the
+amplitudes of the linear loop with the DFs are the amplitudes the DFs were evaluated at).  The DF values
+enter the linear model affinely, so one Jacobian per substituted parameter gives the loop at any of
+them (:meth:`_Loop.prepare` checks this).  The open loop reported is the in-loop one of the
 thesis's ``rf_ana``, V_F/B/err from the same balanced closed loop (§4.2.1); compare it with the nonlinear
 sine sweep of :func:`analysis.frequency.response_point` in ``"closed"`` mode.
 
-Not described (linear at the centred point): the receiver flow and orifice laws, the end stops and the
-spring cage (the rod is assumed inside ±c_cage … the cage is part of the rest model), the bulk modulus.
-Harmonics are ignored, as in every DF analysis; where the balance has several solutions (a jump
-resonance) the one reached from the small-signal start is returned and ``converged`` says whether the
-iteration settled.
+Not described (linear at the centred point): the receiver flow and orifice laws (their pressure–flow
+characteristic under load is the main residual at the onset of saturation, docs/linearisation.md §8),
+the end stops, the bulk modulus.  Harmonics are ignored, as in every DF analysis; where the balance has
+several solutions (a jump resonance) the one reached from the small-signal start is returned and
+``converged`` says whether the iteration settled.  Verified against the nonlinear sine sweep at 0.02,
+0.2 and 5 V (tests/integration/test_regimes.py; docs/linearisation.md §8).
 """
 from __future__ import annotations
 
