@@ -109,18 +109,11 @@ def quick_corners() -> list[Corner]:
     return corners + [Corner(**NOMINAL)]
 
 
-def _regime_options(regime: str, model_options: dict | None) -> dict:
-    opts = dict(model_options or {})
-    if regime == "sliding":
-        opts["friction_law"] = "viscous"
-    return opts
-
-
 def _linear_row(corner: Corner, regime: str, params, model_options) -> dict:
-    from .linearise import closed_loop, open_loop, operating_point
+    from .linearise import closed_loop, open_loop, operating_point, regime_options
     from .margins import analyse
     cond = corner.conditions()
-    opts = _regime_options(regime, model_options)
+    opts = regime_options(regime, model_options)
     m_ol = analyse(open_loop(op=operating_point(cond, params, drive="open", model_options=opts)))
     m_cl = analyse(closed_loop(op=operating_point(cond, params, drive="closed", model_options=opts)), loop=False)
     return {"phase_margin_deg": m_ol.phase_margin_deg, "gain_margin_db": m_ol.gain_margin_db,
@@ -326,8 +319,9 @@ def bandwidth_trend(values, bandwidths_hz, direction) -> dict:
 
 
 def envelope_trends(rep: dict) -> dict:
-    """§3.2.2 trends on the rest-regime rows at the nominal fluid and return pressure: bandwidth against
-    temperature (at the nominal supply) and against supply pressure (at 20 °C)."""
+    """§3.2.2 trends: on the rest-regime rows at the nominal fluid and return pressure, bandwidth against
+    temperature (at the nominal supply) and against supply pressure (at 20 °C); on the describing rows of
+    the nominal corner, bandwidth against set amplitude (falls as the amplitude rises)."""
     rows = [r for r in rep["rows"] if "error" not in r and r["regime"] == "rest"
             and r["fluid"] == NOMINAL["fluid"] and r["return_mpa"] == NOMINAL["return_mpa"]]
     out = {}
@@ -337,6 +331,11 @@ def envelope_trends(rep: dict) -> dict:
     p_rows = sorted([r for r in rows if r["temperature_c"] == NOMINAL["temperature_c"]], key=lambda r: r["supply_mpa"])
     out["supply pressure (rest)"] = bandwidth_trend([r["supply_mpa"] for r in p_rows],
                                                     [r["bandwidth_hz"] for r in p_rows], +1)
+    d_rows = [r for r in rep["rows"] if "error" not in r and r["regime"] == "describing"
+              and all(r[k] == v for k, v in NOMINAL.items())]
+    if d_rows:   # thesis §3.2.2: "as the amplitude of the SET signal decreases, the bandwidth increases"
+        out["set amplitude (describing)"] = bandwidth_trend([r["amplitude_v"] for r in d_rows],
+                                                            [r["bandwidth_hz"] for r in d_rows], -1)
     return out
 
 

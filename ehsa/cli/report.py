@@ -147,6 +147,7 @@ def _pf(ok):
 
 
 _CLAIM = {"set amplitude (nonlinear)": "bandwidth rises as the set amplitude falls",
+          "set amplitude (describing)": "bandwidth rises as the set amplitude falls",
           "temperature (rest)": "bandwidth rises with temperature",
           "temperature (nonlinear)": "bandwidth rises with temperature",
           "supply pressure (rest)": "bandwidth rises with supply pressure",
@@ -221,7 +222,7 @@ def run(args) -> int:
         print(f"  worst {d['label']} {_fmt(d['value'], '.2f')} {d['unit']} at {(d['where'] or {}).get('label', '—')}")
     for r in rep["nominal"]:
         if "error" not in r:
-            print(f"  nominal {me._regime_label(r):<16} PM {_fmt(r['phase_margin_deg'])}°  GM {_fmt(r['gain_margin_db'])} dB"
+            print(f"  nominal {me._regime_label(r):<17} PM {_fmt(r['phase_margin_deg'])}°  GM {_fmt(r['gain_margin_db'])} dB"
                   f"  BW {_fmt(r['bandwidth_hz'], '.1f')} Hz  peak {_fmt(r['resonance_peak_db'], '.2f')} dB")
     for r in rep["rows"]:
         if "error" in r:

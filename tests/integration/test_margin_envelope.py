@@ -93,3 +93,20 @@ def test_cli_json_and_bad_input(tmp_path):
         assert r.returncode == 2, (bad, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, (bad, r.stderr)
     assert not (tmp_path / "x").exists()
+
+
+def test_describing_rows_are_the_describing_margins():
+    from analysis.describing import describing_margins
+    c = me.Corner(**me.NOMINAL)
+    rep = me.margin_envelope([c], regimes=("describing",), amplitudes_v=(0.2, 5.0))
+    rows = {r["amplitude_v"]: r for r in rep["rows"]}
+    direct = describing_margins(0.2, conditions=c.conditions())
+    assert rows[0.2]["gain_margin_db"] == pytest.approx(direct["gain_margin_db"], rel=1e-9)
+    assert rows[0.2]["phase_margin_deg"] == pytest.approx(direct["phase_margin_deg"], rel=1e-9)
+    assert rows[0.2]["df_converged"] is True
+    # the measured agreement of docs/linearisation.md §8 (DF vs nonlinear sweep at 0.2 V: GM 8.38 / 8.43 dB)
+    assert rows[0.2]["gain_margin_db"] == pytest.approx(8.4, abs=0.1)
+    # thesis §3.2.2: the bandwidth falls as the set amplitude rises
+    assert rows[5.0]["bandwidth_hz"] < rows[0.2]["bandwidth_hz"] / 5
+    tr = me.envelope_trends(rep)["set amplitude (describing)"]
+    assert tr["status"] == "confirmed" and tr["values"] == [0.2, 5.0]
