@@ -89,3 +89,11 @@ def atomic_savefig(fig, path, **kw):
     fmt = Path(path).suffix.lstrip(".") or "png"
     fig.savefig(buf, format=fmt, **kw)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def figure_png(fig, **kw) -> bytes:
+    """A matplotlib figure as PNG bytes in memory (to embed in HTML, or to write with atomic_write_bytes)."""
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **kw)
+    return buf.getvalue()

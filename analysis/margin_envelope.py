@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import itertools
 import math
 import time
@@ -473,9 +472,8 @@ def figures(rep: dict) -> list[tuple[str, bytes]]:
 
 
 def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    return buf.getvalue()
+    from .io import figure_png
+    return figure_png(fig, dpi=100)
 
 
 def to_html(rep: dict, images=(), markdown: str | None = None) -> str:
