@@ -46,7 +46,7 @@ from ehsa_sym.parameters import REGISTRY, ParameterSet
 
 from ..simulation import Conditions, equilibrium, get_model
 
-__all__ = ["ExportError", "ExportModel", "build_export_model", "FMU_INPUTS", "DEFAULT_OUTPUTS", "SIGNAL_INFO",
+__all__ = ["ExportError", "ExportModel", "build_export_model", "FMU_INPUTS", "SETPOINT_SINE", "DEFAULT_OUTPUTS", "SIGNAL_INFO",
            "RADAU_A", "RADAU_C"]
 
 
@@ -63,6 +63,13 @@ FMU_INPUTS = {
     "x_set": ("m", "rod position set point x_set (thesis §2.6; the SCAS command)", 0.0, -0.1, 0.1),
     "scas": ("", "SCAS solenoid-valve command: 1 = on (valves open), 0 = off (thesis §2.2)", 1.0, 0.0, 1.0),
     "f_ext": ("N", "external force on the rod, positive toward +x (thesis §2.4.1)", 0.0, -1e6, 1e6),
+}
+# the model's own set-point sine, exported as tunable FMU parameters (the set point is
+# x_set + x_set_amp·sin(2π·x_set_freq·t + x_set_phase)): an exact sine without the importer's input sampling
+SETPOINT_SINE = {
+    "x_set_amp": ("m", "amplitude of the built-in set-point sine added to the input x_set (§3.1.4)", 0.0, -0.1, 0.1),
+    "x_set_freq": ("Hz", "frequency of the built-in set-point sine", 0.0, 0.0, 1e5),
+    "x_set_phase": ("rad", "phase of the built-in set-point sine at t = 0", 0.0, -1e3, 1e3),
 }
 
 DEFAULT_OUTPUTS = ("x", "v", "i_sv", "x_jp", "p1", "p2", "q_supply", "p_n", "v_fb", "v_com")
@@ -158,7 +165,8 @@ class ExportModel:
     x0, z0 : numpy.ndarray
         Scaled equilibrium at x_set = 0, SCAS on, no external force, for ``params``.
     u0 : numpy.ndarray
-        The FMU inputs of that equilibrium.
+        The inputs of that equilibrium: x_set, scas, f_ext, then the set-point sine's amplitude,
+        frequency and phase.
     fluid : str
     """
     functions: dict
@@ -208,7 +216,7 @@ def validate_outputs(model, outputs) -> list:
     outs = list(DEFAULT_OUTPUTS if outputs is None else outputs)
     if not outs:
         raise ExportError("outputs: the list is empty; valid: " + ", ".join(model.signal_names()))
-    valid = [n for n in model.signal_names() if n not in FMU_INPUTS and n not in REGISTRY]
+    valid = [n for n in model.signal_names() if n not in FMU_INPUTS and n not in REGISTRY and n not in SETPOINT_SINE]
     for o in outs:
         if o in FMU_INPUTS:
             raise ExportError(f"output '{o}' is an input of the FMU already; valid outputs: {', '.join(valid)}")
@@ -250,18 +258,10 @@ def build_export_model(params: ParameterSet | None = None, fluid: str | None = N
     outs = validate_outputs(model, outputs)
 
     x, z, p, t = model.x, model.z, model.p, model.t
-    uf = ca.SX.sym("u", len(FMU_INPUTS))
-    names_in = model.input_names
-    u_map = []
-    for n in names_in:
-        if n == "x_set_c0":
-            u_map.append(uf[0])
-        elif n == "scas":
-            u_map.append(uf[1])
-        elif n == "f_ext":
-            u_map.append(uf[2])
-        else:
-            u_map.append(ca.SX(0))
+    # u = [x_set, scas, f_ext, x_set_amp, x_set_freq, x_set_phase]: the FMU inputs, then the sine parameters
+    uf = ca.SX.sym("u", len(FMU_INPUTS) + len(SETPOINT_SINE))
+    where = {"x_set_c0": 0, "scas": 1, "f_ext": 2, "x_set_amp": 3, "x_set_freq": 4, "x_set_phase": 5}
+    u_map = [uf[where[n]] if n in where else ca.SX(0) for n in model.input_names]
     u_model = ca.vertcat(*u_map)
     sub = lambda e: ca.substitute(e, model.u, u_model)
     f = sub(model.ode)
@@ -299,7 +299,7 @@ def build_export_model(params: ParameterSet | None = None, fluid: str | None = N
     F["ehsa_irkj"] = ca.Function("ehsa_irkj", [W, x0s, uf, p, t, h], [ca.densify(ca.jacobian(R, W))],
                                  ["W", "x0", "u", "p", "t", "h"], ["j"])
 
-    u0 = np.array([FMU_INPUTS[k][2] for k in FMU_INPUTS])
+    u0 = np.array([FMU_INPUTS[k][2] for k in FMU_INPUTS] + [SETPOINT_SINE[k][2] for k in SETPOINT_SINE])
     x0, z0 = equilibrium(model, params, model.input_vector())
     return ExportModel(functions=F, model=model, params=params, outputs=outs, x0=np.asarray(x0, float),
                        z0=np.asarray(z0, float), u0=u0, fluid=fluid,

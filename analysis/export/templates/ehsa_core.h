@@ -15,7 +15,7 @@
 
 typedef struct {
     double p[EHSA_NP];          /* parameters, registry order, SI */
-    double u[EHSA_NU];          /* inputs: x_set [m], scas [-], f_ext [N] */
+    double u[EHSA_NU];          /* x_set [m], scas [-], f_ext [N], set-point sine amplitude [m], frequency [Hz], phase [rad] */
     double x[EHSA_NX];          /* scaled differential states */
     double z[EHSA_NZ];          /* scaled algebraic variables (last solution: Newton's warm start) */
     double t;                   /* time [s] */

@@ -2,7 +2,7 @@
  * functions and the numerical core of ehsa_core.c (ehsa project, issue 13).
  *
  * Value references (see modelDescription.xml): the registry parameters 0..NP-1, the Co-Simulation
- * substep EHSA_VR_HMAX, the initial set point EHSA_VR_XSET0, the inputs from EHSA_VR_IN, the outputs from EHSA_VR_OUT, the continuous states
+ * substep EHSA_VR_HMAX, the initial set point EHSA_VR_XSET0, the set-point sine from EHSA_VR_SINE, the inputs from EHSA_VR_IN, the outputs from EHSA_VR_OUT, the continuous states
  * (physical units) from EHSA_VR_X and their derivatives from EHSA_VR_DX.
  *
  * Initialisation: at fmi2ExitInitializationMode the state is set to the equilibrium at the set point
@@ -33,6 +33,7 @@ typedef struct {
     char name[128];
     fmi2CallbackFunctions cb;
     int logging;
+    long n_bad_trials;        /* ME: trial states without derivatives (NaN returned) */
 } Inst;
 
 static void logmsg(Inst *m, fmi2Status st, const char *cat, const char *fmt, ...) {
@@ -63,6 +64,7 @@ static int solve_equilibrium(Inst *m) {
     for (i = 0; i < EHSA_NU; ++i) u_eq[i] = m->core.u[i];
     u_eq[0] = m->x_set_init;     /* the set point of the parameter x_set_init */
     u_eq[1] = 1.0;               /* SCAS on (valves open) */
+    u_eq[3] = 0.0;               /* at rest: no set-point sine */
     if (m->eq_done) return 0;
     if (ehsa_equilibrium(&m->core, u_eq)) {
         logmsg(m, fmi2Error, "logStatusError", "no equilibrium found for the given parameters and inputs "
@@ -169,7 +171,10 @@ FMI2_EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
         if (r < EHSA_NP) { v[i] = m->core.p[r]; continue; }
         if (r == EHSA_VR_HMAX) { v[i] = m->h_max; continue; }
         if (r == EHSA_VR_XSET0) { v[i] = m->x_set_init; continue; }
-        if (r >= EHSA_VR_IN && r < EHSA_VR_IN + EHSA_NU) { v[i] = m->core.u[r - EHSA_VR_IN]; continue; }
+        if (r >= EHSA_VR_SINE && r < EHSA_VR_SINE + EHSA_NU - EHSA_NU_IN) {
+            v[i] = m->core.u[EHSA_NU_IN + r - EHSA_VR_SINE]; continue;
+        }
+        if (r >= EHSA_VR_IN && r < EHSA_VR_IN + EHSA_NU_IN) { v[i] = m->core.u[r - EHSA_VR_IN]; continue; }
         if (r >= EHSA_VR_OUT && r < EHSA_VR_DX + EHSA_NX) {
             if (m->mode == M_INIT && solve_equilibrium(m)) return fmi2Error;
             if (update(m)) return fmi2Error;
@@ -215,8 +220,15 @@ FMI2_EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
             }
             m->x_set_init = v[i];
             if (m->mode == M_INSTANTIATED || m->mode == M_INIT) m->eq_done = 0;
-        } else if (r >= EHSA_VR_IN && r < EHSA_VR_IN + EHSA_NU) {
-            m->core.u[r - EHSA_VR_IN] = v[i];
+        } else if ((r >= EHSA_VR_IN && r < EHSA_VR_IN + EHSA_NU_IN)
+                   || (r >= EHSA_VR_SINE && r < EHSA_VR_SINE + EHSA_NU - EHSA_NU_IN)) {
+            int k = r >= EHSA_VR_IN ? (int)(r - EHSA_VR_IN) : EHSA_NU_IN + (int)(r - EHSA_VR_SINE);
+            if (v[i] < ehsa_u_min[k] || v[i] > ehsa_u_max[k]) {
+                logmsg(m, fmi2Error, "logStatusError", "%s = %g is outside the valid range [%g, %g]",
+                       ehsa_input_names[k], v[i], ehsa_u_min[k], ehsa_u_max[k]);
+                return fmi2Error;
+            }
+            m->core.u[k] = v[i];
             if (m->mode == M_INSTANTIATED || m->mode == M_INIT) m->eq_done = 0;
         } else {
             logmsg(m, fmi2Error, "logStatusError", "fmi2SetReal: value reference %u cannot be set", r);
@@ -325,7 +337,18 @@ FMI2_EXPORT fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t
     Inst *m = (Inst *)c;
     size_t i;
     if (!m || n != EHSA_NX) return fmi2Error;
-    if (update(m)) return fmi2Error;
+    if (ehsa_rates(&m->core, m->xdot)) {
+        /* a trial state of the importer's integrator where the flow balance has no solution or the model is
+         * not finite (e.g. a chamber pressure far below zero): NaN derivatives with a warning, so that the
+         * integrator rejects the trial and retries with a shorter step; the state itself is untouched */
+        m->n_bad_trials++;
+        if (m->n_bad_trials <= 3)
+            logmsg(m, fmi2Warning, "logStatusWarning", "t = %g s: no derivatives at this trial state (the "
+                   "algebraic flow balance has no solution or a value is not finite); returned NaN", m->core.t);
+        for (i = 0; i < n; ++i) dx[i] = NAN;
+        m->cache_ok = 0;
+        return fmi2Warning;
+    }
     for (i = 0; i < n; ++i) dx[i] = m->xdot[i] * ehsa_x_scale[i];
     return fmi2OK;
 }
