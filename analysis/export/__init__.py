@@ -60,6 +60,9 @@ def export_c(out_dir, params=None, fluid=None, outputs=None, conditions=None, cc
     from pathlib import Path
     from .build import _check_writable_dir
     cc = find_compiler() if cc is None else cc
-    _check_writable_dir(Path(out_dir))
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ExportError(f"output path '{out_dir}' is not a directory")
+    _check_writable_dir(out_dir.parent)
     em = build_export_model(params=params, fluid=fluid, outputs=outputs, conditions=conditions)
     return write_c_project(em, out_dir, compile_check=True, cc=cc)

@@ -53,13 +53,21 @@ def find_compiler() -> str:
 
 
 def _check_writable_dir(d: Path) -> None:
+    """ExportError unless directory ``d`` exists or can be created, and a file can be created in it.
+
+    Checked by doing it (creating the directories and a probe file), not by permission bits, which do
+    not tell the truth for root or on read-only mounts.
+    """
+    d = Path(d)
     if d.exists() and not d.is_dir():
         raise ExportError(f"output path '{d}' is not a directory")
-    probe = d
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise ExportError(f"output path '{d}' is not writable")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".ehsa_probe.", dir=d)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ExportError(f"output path '{d}' is not writable: {exc.strerror or exc}") from None
 
 
 def _carray(name: str, values, ctype="double") -> str:
@@ -231,9 +239,9 @@ def _prepare_target_file(out: Path, suffix: str) -> Path:
     out = Path(out)
     if out.suffix.lower() != suffix:
         raise ExportError(f"output file '{out}' must end in {suffix}")
-    if out.exists() and out.is_dir():
+    if out.is_dir():
         raise ExportError(f"output path '{out}' is a directory")
-    _check_writable_dir(out.parent if str(out.parent) else Path("."))
+    _check_writable_dir(out.parent)
     return out
 
 
@@ -279,11 +287,13 @@ def write_fmu(em: ExportModel, out, kind: str = "both", cc: str | None = None) -
                     z.write(srcd / n, f"sources/{n}")
             os.chmod(ztmp, 0o644)
             os.replace(ztmp, out)
-        except BaseException:
+        except BaseException as exc:
             try:
                 os.unlink(ztmp)
             except FileNotFoundError:
                 pass
+            if isinstance(exc, OSError):
+                raise ExportError(f"writing '{out}' failed: {exc.strerror or exc}") from None
             raise
     return out
 
@@ -296,7 +306,9 @@ def write_c_project(em: ExportModel, out_dir, compile_check: bool = True, cc: st
     broken export is never left behind.
     """
     out_dir = Path(out_dir)
-    _check_writable_dir(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ExportError(f"output path '{out_dir}' is not a directory")
+    _check_writable_dir(out_dir.parent)
     cc = find_compiler() if compile_check and cc is None else cc
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
