@@ -158,8 +158,12 @@ def _num(v: float) -> str:
 
 def model_description(em: ExportModel, guid: str, kind: str, h_max: float = H_MAX_DEFAULT) -> str:
     """The FMI 2.0 ``modelDescription.xml`` text (every variable with its unit and description)."""
-    from ehsa import __version__
     m = em.model
+    try:
+        from importlib.metadata import version
+        __version__ = version("ehsa")
+    except Exception:        # not installed (a bare checkout on sys.path)
+        __version__ = "unknown"
     units = set()
     rows = []          # (xml line, role)
 

@@ -47,7 +47,7 @@ from ehsa_sym.parameters import REGISTRY, ParameterSet
 from ..simulation import Conditions, equilibrium, get_model
 
 __all__ = ["ExportError", "ExportModel", "build_export_model", "FMU_INPUTS", "SETPOINT_SINE", "DEFAULT_OUTPUTS", "SIGNAL_INFO",
-           "RADAU_A", "RADAU_C"]
+           "RADAU_A", "RADAU_C", "radau_residual", "validate_outputs"]
 
 
 class ExportError(ValueError):
@@ -211,6 +211,40 @@ class ExportModel:
                 "iw": max(max(f.sz_iw() for f in fs), 1), "w": max(max(f.sz_w() for f in fs), 1)}
 
 
+def radau_residual(fg, W, x0, u, p, t, h, nx: int, nz: int):
+    """Residual of one 2-stage Radau IIA step of the semi-explicit DAE (stage unknowns W).
+
+    With stages (X_i, Z_i), i = 1..s, at t + c_i·h:
+
+        X_i − x0 − h·Σ_j a_ij·f(X_j, Z_j, u, p, t + c_j·h) = 0,   g(X_i, Z_i, u, p, t + c_i·h) = 0,
+
+    the new point is the last stage (c_s = 1: stiffly accurate, so the algebraic equations hold there).
+
+    Parameters
+    ----------
+    fg : casadi.Function
+        (x, z, u, p, t) → (f, g).
+    W : casadi.SX
+        Stage unknowns [X_1; Z_1; ...; X_s; Z_s].
+    x0, u, p, t, h : casadi.SX
+        Initial state, inputs (held over the step), parameters, step start time and length.
+
+    Returns
+    -------
+    casadi.SX
+    """
+    s = len(RADAU_C)
+    Xs = [W[i * (nx + nz): i * (nx + nz) + nx] for i in range(s)]
+    Zs = [W[i * (nx + nz) + nx: (i + 1) * (nx + nz)] for i in range(s)]
+    stage = [fg(Xs[j], Zs[j], u, p, t + RADAU_C[j] * h) for j in range(s)]
+    res = []
+    for i in range(s):
+        res.append(Xs[i] - x0 - h * sum(RADAU_A[i][j] * stage[j][0] for j in range(s)))
+        if nz:
+            res.append(stage[i][1])
+    return ca.vertcat(*res)
+
+
 def validate_outputs(model, outputs) -> list:
     """The requested output names, checked against the model's signals (ExportError naming the bad one)."""
     outs = list(DEFAULT_OUTPUTS if outputs is None else outputs)
@@ -282,19 +316,11 @@ def build_export_model(params: ParameterSet | None = None, fluid: str | None = N
     F["ehsa_ssj"] = ca.Function("ehsa_ssj", [w, uf, p], [ca.densify(ca.jacobian(r_ss, w))], ["w", "u", "p"], ["j"])
 
     # one Radau IIA step from x0 over h: stage unknowns W = [X_1; Z_1; X_2; Z_2]
-    s = len(RADAU_C)
-    W = ca.SX.sym("W", s * (nx + nz))
+    W = ca.SX.sym("W", len(RADAU_C) * (nx + nz))
     x0s = ca.SX.sym("x0", nx)
     h = ca.SX.sym("h")
-    Xs = [W[i * (nx + nz): i * (nx + nz) + nx] for i in range(s)]
-    Zs = [W[i * (nx + nz) + nx: (i + 1) * (nx + nz)] for i in range(s)]
-    fg = ca.Function("fg", [x, z, uf, p, t], [f, g])
-    stage = [fg(Xs[j], Zs[j], uf, p, t + RADAU_C[j] * h) for j in range(s)]
-    res = []
-    for i in range(s):
-        res.append(Xs[i] - x0s - h * sum(RADAU_A[i][j] * stage[j][0] for j in range(s)))
-        res.append(stage[i][1])
-    R = ca.vertcat(*res)
+    R = radau_residual(ca.Function("fg", [x, z, uf, p, t], [f, g]), W, x0s, uf, p, t, h, nx, nz)
+    s = len(RADAU_C)
     F["ehsa_irk"] = ca.Function("ehsa_irk", [W, x0s, uf, p, t, h], [R], ["W", "x0", "u", "p", "t", "h"], ["r"])
     F["ehsa_irkj"] = ca.Function("ehsa_irkj", [W, x0s, uf, p, t, h], [ca.densify(ca.jacobian(R, W))],
                                  ["W", "x0", "u", "p", "t", "h"], ["j"])
