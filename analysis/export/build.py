@@ -33,7 +33,7 @@ __all__ = ["MODEL_IDENTIFIER", "H_MAX_DEFAULT", "find_compiler", "write_config_h
            "write_c_sources", "compile_shared", "write_fmu", "write_c_project"]
 
 MODEL_IDENTIFIER = "ehsa"
-H_MAX_DEFAULT = 2e-5          # s: default Co-Simulation substep (see docs/export.md for the accuracy study)
+H_MAX_DEFAULT = 1e-5          # s: default Co-Simulation substep (docs/export.md: accuracy against IDAS)
 TOL_ALG, TOL_STEADY, TOL_STEP = 1e-11, 1e-9, 1e-9      # Newton tolerances on the scaled residuals (inf-norm)
 TEMPLATES = ("ehsa_core.c", "ehsa_core.h", "fmi2_api.h", "fmu.c", "main.c")
 CFLAGS = ("-O1", "-fPIC", "-std=c99")

@@ -104,6 +104,24 @@ def test_supply_pressure_is_tunable(fmu, ref_step):
     assert np.max(np.abs(r["p1"] - r17)) > 0.05 * PS
 
 
+@pytest.mark.parametrize("kind", ["ModelExchange", "CoSimulation"])
+def test_scas_off_and_load_step_match_idas(fmu, kind):
+    """The SCAS command and the external-force input: valves shut at 30 ms, a 200 N load step at 60 ms."""
+    from analysis.simulation import ScasSchedule
+    t_end = 0.1
+    ref = simulate(Step(STEP), t_end=t_end, dt_out=1e-4, scas=ScasSchedule(((0.03, False),)),
+                   f_ext=lambda t: np.where(np.asarray(t) >= 0.06, 200.0, 0.0))
+    rows = [(0.0, STEP, 1.0, 0.0), (0.03, STEP, 1.0, 0.0), (0.03, STEP, 0.0, 0.0), (0.06, STEP, 0.0, 0.0),
+            (0.06, STEP, 0.0, 200.0), (t_end, STEP, 0.0, 200.0)]
+    inp = np.array(rows, dtype=[("time", float), ("x_set", float), ("scas", float), ("f_ext", float)])
+    r = _run(fmu, kind, t_end, input=inp)
+    assert _max_err(r, ref, "x") <= 0.01 * STEP
+    for p in ("p1", "p2"):
+        assert _max_err(r, ref, p) <= 0.02 * PS
+    # with the valves shut the load pushes the rod on (200 N against the springs and the trapped oil)
+    assert r["x"][-1] - r["x"][590] > 1e-6
+
+
 def test_out_of_range_parameter_is_refused(fmu):
     from fmpy.fmi1 import FMICallException
     with pytest.raises(FMICallException, match="fmi2SetReal"):
