@@ -32,7 +32,12 @@ def _max_err(res_fmu, ref, name):
 
 @pytest.fixture(scope="module")
 def fmu(tmp_path_factory):
-    return str(export_fmu(tmp_path_factory.mktemp("fmu") / "ehsa.fmu", kind="both"))
+    """Built as a new user would: ``ehsa export fmu --out ...`` (registry defaults, both interfaces)."""
+    out = tmp_path_factory.mktemp("fmu") / "ehsa.fmu"
+    p = _cli("fmu", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith(f"wrote {out}") and "Model Exchange + Co-Simulation" in p.stdout
+    return str(out)
 
 
 @pytest.fixture(scope="module")
