@@ -27,6 +27,8 @@ import numpy as np
 
 from ehsa_sym.parameters import REGISTRY
 
+from ..io import atomic_write_text
+
 from .codegen import FMU_INPUTS, SETPOINT_SINE, ExportError, ExportModel, fmi_unit, signal_info, state_unit
 
 __all__ = ["MODEL_IDENTIFIER", "H_MAX_DEFAULT", "find_compiler", "write_config_header", "model_description",
@@ -113,7 +115,7 @@ def write_config_header(em: ExportModel, path, guid: str, h_max: float = H_MAX_D
         _carray("ehsa_u_max", [v[4] for v in FMU_INPUTS.values()] + [v[4] for v in SETPOINT_SINE.values()]),
         "\n#endif\n",
     ]
-    Path(path).write_text("".join(txt), encoding="utf-8")
+    atomic_write_text(path, "".join(txt))
 
 
 def write_c_sources(em: ExportModel, d, guid: str, with_fmu: bool, with_main: bool) -> list:
@@ -125,7 +127,7 @@ def write_c_sources(em: ExportModel, d, guid: str, with_fmu: bool, with_main: bo
     copies = ["ehsa_core.c", "ehsa_core.h"] + (["fmi2_api.h", "fmu.c"] if with_fmu else []) \
         + (["main.c"] if with_main else [])
     for name in copies:
-        (d / name).write_text(_template(name), encoding="utf-8")
+        atomic_write_text(d / name, _template(name))
     names += [n for n in copies if n not in names]
     return names
 
@@ -279,7 +281,7 @@ def write_fmu(em: ExportModel, out, kind: str = "both", cc: str | None = None) -
         bind = tmp / "binaries" / "linux64"
         bind.mkdir(parents=True)
         compile_shared(srcd, bind / f"{MODEL_IDENTIFIER}.so", cc)
-        (tmp / "modelDescription.xml").write_text(model_description(em, guid, kind), encoding="utf-8")
+        atomic_write_text(tmp / "modelDescription.xml", model_description(em, guid, kind))
         out.parent.mkdir(parents=True, exist_ok=True)
         fd, ztmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
         os.close(fd)
@@ -318,11 +320,11 @@ def write_c_project(em: ExportModel, out_dir, compile_check: bool = True, cc: st
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
         names = write_c_sources(em, tmp, _guid(em, "c"), with_fmu=False, with_main=True)
-        (tmp / "Makefile").write_text(
-            "# plain build of the EHSA fixed-step example (no other build tool needed: see README.txt)\n"
+        atomic_write_text(
+            tmp / "Makefile", "# plain build of the EHSA fixed-step example (no other build tool needed: see README.txt)\n"
             f"CC ?= cc\nCFLAGS ?= -O2 -std=c99\n\nehsa_step: main.c ehsa_core.c ehsa_model.c\n"
-            "\t$(CC) $(CFLAGS) -o $@ main.c ehsa_core.c ehsa_model.c -lm\n", encoding="utf-8")
-        (tmp / "README.txt").write_text(_c_readme(em), encoding="utf-8")
+            "\t$(CC) $(CFLAGS) -o $@ main.c ehsa_core.c ehsa_model.c -lm\n")
+        atomic_write_text(tmp / "README.txt", _c_readme(em))
         if compile_check:
             _run_compiler([cc, "-O1", "-std=c99", "-fsyntax-only", *(str(tmp / n) for n in
                                                                        ("main.c", "ehsa_core.c", "ehsa_model.c"))])

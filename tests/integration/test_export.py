@@ -92,7 +92,8 @@ def test_step_matches_idas(fmu, ref_step, kind):
     assert _max_err(r, ref_step, "x") <= 0.01 * STEP
     for p in ("p1", "p2"):
         assert _max_err(r, ref_step, p) <= 0.02 * PS
-    # the FMU itself reaches the set point (an oracle independent of IDAS: zero steady-state error of the PI loop)
+    # the FMU itself reaches the set point within 1 % (an oracle independent of IDAS: the PI loop's integral
+    # action; seal friction holds the rod ≈ 8 µm short at 0.2 s)
     assert abs(r["x"][-1] - STEP) <= 0.01 * STEP
     assert r["x"][0] == pytest.approx(0.0, abs=1e-9)
 
