@@ -128,6 +128,27 @@ def test_scas_off_and_load_step_match_idas(fmu, kind):
     assert r["x"][-1] - r["x"][590] > 1e-6
 
 
+@pytest.mark.parametrize("kind", ["ModelExchange", "CoSimulation"])
+def test_cold_soak_start_is_re_solved(fmu, kind):
+    """−40 °C set through FMPy: the FMU re-solves its initial equilibrium (viscosity ≈ 100× the 20 °C one)."""
+    t_end = 0.03
+    ref = simulate(Step(STEP), t_end=t_end, dt_out=1e-4, conditions=Conditions(temperature=233.15))
+    r = _run(fmu, kind, t_end, input=_step_input(t_end), start_values={"T": 233.15})
+    assert _max_err(r, ref, "x") <= 0.01 * STEP
+    for p in ("p1", "p2"):
+        assert _max_err(r, ref, p) <= 0.02 * PS
+
+
+def test_long_communication_step(fmu, ref_step):
+    """Co-Simulation with a 5 ms communication step: the embedded integrator substeps inside it."""
+    r = fmpy.simulate_fmu(fmu, fmi_type="CoSimulation", stop_time=0.1, output_interval=5e-3,
+                          input=_step_input(0.1), output=["x", "p1", "p2"])
+    assert len(r) == 21
+    assert _max_err(r, ref_step, "x") <= 0.01 * STEP
+    for p in ("p1", "p2"):
+        assert _max_err(r, ref_step, p) <= 0.02 * PS
+
+
 def test_out_of_range_parameter_is_refused(fmu):
     from fmpy.fmi1 import FMICallException
     with pytest.raises(FMICallException, match="fmi2SetReal"):
