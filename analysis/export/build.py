@@ -209,7 +209,7 @@ def model_description(em: ExportModel, guid: str, kind: str, h_max: float = H_MA
     vr_dx = vr_x + len(m.state_names)
     for k, n in enumerate(m.state_names):
         unit = state_unit(n)
-        du = f"{unit}/s" if unit else "1/s"
+        du = f"{unit}/s" if unit and unit != "1" else "1/s"
         var(f"der(state.{n})", vr_dx + k, f"time derivative of state {n}", "local", "continuous",
             real(du, derivative=first_state + k), role="dx")
     idx = lambda role: [i + 1 for i, (_, r) in enumerate(rows) if r == role]

@@ -120,7 +120,7 @@ SIGNAL_INFO = {
 }
 
 # registry units → FMI unit names (ASCII, as in the Modelica convention)
-_UNIT_FMI = {"-": "", "N·m/m": "N.m/m", "N·m·s/m": "N.m.s/m", "N·m·s^2/m": "N.m.s2/m", "N·s/m": "N.s/m",
+_UNIT_FMI = {"-": "1", "": "1", "N·m/m": "N.m/m", "N·m·s/m": "N.m.s/m", "N·m·s^2/m": "N.m.s2/m", "N·s/m": "N.s/m",
              "kg/m^3": "kg/m3", "m^2": "m2", "m^3": "m3", "m^3/(s·Pa^0.5)": "m3/(s.Pa0.5)", "V/V": "1"}
 
 STATE_UNITS = {"I_pi": "V", "s_va": "", "p1": "Pa", "p2": "Pa", "x": "m", "v": "m/s", "z_fr": "m", "x_load": "m",
@@ -129,7 +129,7 @@ STATE_UNITS = {"I_pi": "V", "s_va": "", "p1": "Pa", "p2": "Pa", "x": "m", "v": "
 
 
 def fmi_unit(unit: str) -> str:
-    """The FMI unit name of a registry unit string ('' = dimensionless)."""
+    """The FMI unit name of a registry unit string (dimensionless: "1", as in Modelica)."""
     return _UNIT_FMI.get(unit, unit)
 
 

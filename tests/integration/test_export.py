@@ -75,7 +75,8 @@ def test_model_description_declares_the_issue_interface(fmu):
     for name in ["p_s", "p_r", "T", "K_p", "K_i", "v_fb_max", "L_la"] + list(load_requirements().variables):
         assert by[name].causality == "parameter" and by[name].variability == "tunable", name
     for v in md.modelVariables:
-        assert v.description, v.name
+        assert v.description and v.unit, v.name           # every variable with its unit and description
+    assert by["scas"].unit == "1" and by["air_fraction"].unit == "1"
     states = [v for v in md.modelVariables if v.name.startswith("state.")]
     assert len(md.derivatives) == len(states) == 19
     with zipfile.ZipFile(fmu) as z:
