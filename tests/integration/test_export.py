@@ -150,6 +150,42 @@ def test_long_communication_step(fmu, ref_step):
         assert _max_err(r, ref_step, p) <= 0.02 * PS
 
 
+def _stepped(fmu, instances, n=60, h=1e-4):
+    """Co-Simulation instances {name: p_s} stepped in lockstep through FMPy's low-level API: x, p1 per step."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    d = extract(fmu)
+    sl = {}
+    for name, ps in instances.items():
+        s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="ehsa", instanceName=name)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.setReal([vr["p_s"]], [ps])
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        s.setReal([vr["x_set"]], [STEP])
+        sl[name] = s
+    out = {name: [] for name in sl}
+    for k in range(n):
+        for name, s in sl.items():
+            s.doStep(k * h, h)
+            out[name].append(s.getReal([vr["x"], vr["p1"]]))
+    for s in sl.values():
+        s.terminate()
+        s.freeInstance()
+    return {name: np.array(v) for name, v in out.items()}
+
+
+def test_two_instances_are_independent(fmu):
+    """Two instances in one process, different supply pressures, stepped alternately = each alone."""
+    both = _stepped(fmu, {"a": 17e6, "b": 12e6})
+    alone_b = _stepped(fmu, {"b": 12e6})["b"]
+    assert np.array_equal(both["b"], alone_b)
+    assert abs(both["a"][-1, 0] - both["b"][-1, 0]) > 0.05 * STEP      # they did differ
+
+
 def test_out_of_range_parameter_is_refused(fmu):
     from fmpy.fmi1 import FMICallException
     with pytest.raises(FMICallException, match="fmi2SetReal"):
