@@ -12,7 +12,6 @@ EXAMPLES = ["ehsa export fmu --out out/ehsa.fmu",
 def add_parser(sub):
     p = sub.add_parser("export", help="export the model as an FMI 2.0 FMU or as plain C (CasADi code generation)")
     what = p.add_subparsers(dest="what", metavar="{fmu,c}")
-    from . import _Parser  # noqa: F401  (the subparsers inherit the one-line error of the main parser)
     for name, helptext in (("fmu", "an FMI 2.0 FMU (Model Exchange and/or Co-Simulation)"),
                            ("c", "C sources, header and a main.c of a fixed-step implicit loop")):
         q = what.add_parser(name, help=helptext)
