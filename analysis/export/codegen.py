@@ -61,7 +61,7 @@ RADAU_C = (1.0 / 3.0, 1.0)
 # FMU input → (unit, description, start, min, max)
 FMU_INPUTS = {
     "x_set": ("m", "rod position set point x_set (thesis §2.6; the SCAS command)", 0.0, -0.1, 0.1),
-    "scas": ("", "SCAS solenoid-valve command: 1 = on (valves open), 0 = off (thesis §2.2)", 1.0, 0.0, 1.0),
+    "scas": ("", "SCAS solenoid-valve command: 1 = on (valves open), 0 = off (thesis §2, Fig. 16)", 1.0, 0.0, 1.0),
     "f_ext": ("N", "external force on the rod, positive toward +x (thesis §2.4.1)", 0.0, -1e6, 1e6),
 }
 # the model's own set-point sine, exported as tunable FMU parameters (the set point is
@@ -84,8 +84,8 @@ SIGNAL_INFO = {
     "v_err": ("V", "position error voltage V_set − V_fb (§2.6)"),
     "v_com": ("V", "PI controller output, coil command voltage (§2.6)"),
     "i_sv": ("A", "torque-motor coil current, jet pipe 1 (§2.1)"),
-    "x_jp": ("m", "jet-pipe nozzle displacement, jet pipe 1 (§2.1)"),
-    "v_jp": ("m/s", "jet-pipe nozzle velocity, jet pipe 1 (§2.1)"),
+    "x_jp": ("m", "jet-pipe nozzle displacement, jet pipe 1 (§2.2)"),
+    "v_jp": ("m/s", "jet-pipe nozzle velocity, jet pipe 1 (§2.2)"),
     "torque": ("N.m", "torque-motor torque, jet pipe 1 (§2.1)"),
     "p1": ("Pa", "actuator chamber 1 pressure, absolute (§2.4)"),
     "p2": ("Pa", "actuator chamber 2 pressure, absolute (§2.4)"),
@@ -105,7 +105,7 @@ SIGNAL_INFO = {
     "f_spring": ("N", "centring-spring force (§2.4)"),
     "f_endstop": ("N", "end-stop contact force (§2.4)"),
     "f_load": ("N", "force of the attached load on the rod (§2.4.1)"),
-    "s_va": ("", "solenoid-valve opening, 0 shut to 1 open (§2.2)"),
+    "s_va": ("", "solenoid-valve opening, 0 shut to 1 open (§2, Fig. 16)"),
     "beta1": ("Pa", "effective bulk modulus in chamber 1 (§4.1)"),
     "beta2": ("Pa", "effective bulk modulus in chamber 2 (§4.1)"),
     "V1": ("m3", "chamber 1 volume (§2.4)"),

@@ -1,7 +1,6 @@
 """``ehsa export``: the closed-loop model for other tools -- an FMI 2.0 FMU, or plain C (issue 13)."""
 from __future__ import annotations
 
-
 from .common import finite, fluid_name
 
 EXAMPLES = ["ehsa export fmu --out out/ehsa.fmu",
