@@ -7,8 +7,9 @@ the 2-stage Radau IIA method) around the CasADi-generated model
 implements the FMI 2.0 C interface for Model Exchange and Co-Simulation.
 
 Every output is written whole or not at all: the FMU is zipped into a
-temporary file beside the target and renamed over it; the C directory is
-filled in a temporary sibling directory and renamed into place.
+temporary file beside the target and renamed over it; the C files are
+generated in a temporary sibling directory and renamed into place (into an
+existing directory file by file, leaving its other files alone).
 """
 from __future__ import annotations
 
@@ -307,11 +308,12 @@ def write_fmu(em: ExportModel, out, kind: str = "both", cc: str | None = None) -
 def write_c_project(em: ExportModel, out_dir, compile_check: bool = True, cc: str | None = None) -> Path:
     """Write the self-contained C sources, header and ``main.c`` of the fixed-step loop into ``out_dir``.
 
-    The directory is filled beside its target and renamed into place (an existing directory is replaced
-    whole).  With ``compile_check`` the sources are compiled once (into the temporary directory) so a
-    broken export is never left behind.
+    The files are generated in a temporary sibling directory, which is renamed into place; into an
+    existing directory each file is renamed over its old version (other files there are left alone).
+    With ``compile_check`` the sources are compiled once (syntax check) before anything reaches
+    ``out_dir``, so a broken export is never left behind.
     """
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).resolve()
     if out_dir.exists() and not out_dir.is_dir():
         raise ExportError(f"output path '{out_dir}' is not a directory")
     _check_writable_dir(out_dir.parent)
@@ -329,15 +331,18 @@ def write_c_project(em: ExportModel, out_dir, compile_check: bool = True, cc: st
             _run_compiler([cc, "-O1", "-std=c99", "-fsyntax-only", *(str(tmp / n) for n in
                                                                        ("main.c", "ehsa_core.c", "ehsa_model.c"))])
         if out_dir.exists():
-            old = out_dir.parent / f".{out_dir.name}.old.{uuid.uuid4().hex[:8]}"
-            os.replace(out_dir, old)
-            os.replace(tmp, out_dir)
-            shutil.rmtree(old, ignore_errors=True)
+            # an existing directory keeps whatever else is in it: each exported file is renamed over its
+            # old version (whole or not at all); nothing of the user's is deleted
+            for name in sorted(os.listdir(tmp)):
+                os.replace(tmp / name, out_dir / name)
+            tmp.rmdir()
         else:
             os.replace(tmp, out_dir)
-        os.chmod(out_dir, 0o755)
-    except BaseException:
+            os.chmod(out_dir, 0o755)
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise ExportError(f"writing '{out_dir}' failed: {exc.strerror or exc}") from None
         raise
     return out_dir
 

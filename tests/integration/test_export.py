@@ -264,6 +264,17 @@ def test_cli_unwritable_path(tmp_path):
         assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
 
 
+def test_c_export_into_an_existing_directory_keeps_other_files(tmp_path):
+    d = tmp_path / "proj"
+    d.mkdir()
+    (d / "mine.txt").write_text("keep me")
+    (d / "main.c").write_text("old main")
+    export_c(d)
+    assert (d / "mine.txt").read_text() == "keep me"
+    assert "Radau IIA" in (d / "main.c").read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["proj"]          # no temporary left beside it
+
+
 def test_failed_build_leaves_old_fmu_untouched(tmp_path, monkeypatch):
     from analysis.export import build
     out = tmp_path / "a.fmu"
