@@ -21,6 +21,7 @@ import os
 import re
 import sys
 import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -36,6 +37,8 @@ __all__ = ["Conditions", "SimulationError", "SimulationResult", "simulate", "equ
            "ScasSchedule"]
 
 
+DEFAULT_RTOL = 1e-4     # IDAS relative tolerance of simulate() (rod within 0.05 µm of a 1e-10 reference)
+DEFAULT_ATOL = 1e-5     # IDAS absolute tolerance on the O(1)-scaled states
 MAX_OUTPUT_POINTS = 2_000_000   # ≈ 80 doubles per point (states, signals, inputs): ≈ 1.3 GB at the limit
 
 
@@ -196,6 +199,56 @@ def _invert_orifice(q, k, p_cr):
     return math.sqrt(0.5 * (y4 + math.sqrt(y4 * y4 + 4.0 * y4 * p_cr * p_cr)))
 
 
+def _bracketed_root(f, a: float, b: float, xtol: float = 1e-14, rtol: float = 1e-12, maxiter: int = 300) -> float:
+    """Root of a continuous scalar ``f`` on a bracket [a, b] (f(a)·f(b) ≤ 0).
+
+    Regula falsi with the Illinois modification (the retained end's value is halved when the same end
+    is kept twice, which restores superlinear convergence), with a bisection step whenever the
+    interpolated point would shrink the bracket by less than half.  It stops when the bracket is
+    narrower than ``xtol + rtol·|x|``.  (A few lines here in place of ``scipy.optimize.brentq``, whose
+    import costs ≈ 0.3 s of a fresh process's first ``simulate``.)
+    """
+    fa, fb = f(a), f(b)
+    if fa == 0:
+        return a
+    if fb == 0:
+        return b
+    if fa * fb > 0:
+        raise ValueError(f"bracket [{a:g}, {b:g}] does not change sign: f = {fa:g}, {fb:g}")
+    side = 0
+    for _ in range(maxiter):
+        width = abs(b - a)
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (min(a, b) < c < max(a, b)):
+            c = 0.5 * (a + b)
+        fc = f(c)
+        if fc == 0:
+            return c
+        if fc * fb < 0:          # root in [c, b]: a ← c
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:                    # root in [a, c]: b ← c
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        if abs(b - a) > 0.5 * width:         # slow progress: bisect
+            m = 0.5 * (a + b)
+            fm = f(m)
+            if fm == 0:
+                return m
+            if fm * fb < 0:
+                a, fa = m, fm
+            else:
+                b, fb = m, fm
+            side = 0
+        if abs(b - a) <= xtol + rtol * abs(0.5 * (a + b)):
+            break
+    return 0.5 * (a + b)
+
+
 def _null_chain(model: EHSAModel, pv: dict, opening: float):
     """Null-point flow and pressures of one jet pipe at x_jp = 0: (q, p_n, p_jp, p_c).
 
@@ -205,8 +258,6 @@ def _null_chain(model: EHSAModel, pv: dict, opening: float):
     orifices (warm, thin fluid) and for nearly laminar ones (cold soak: at
     −40 °C MIL-PRF-83282's p_cr of the receivers is several MPa).
     """
-    from scipy.optimize import brentq
-
     from ehsa_sym import fluid as fluid_mod_, hydraulics, jet_pipe
     ps, pr = pv["p_s"], pv["p_r"]
     T = pv["T"]
@@ -236,7 +287,7 @@ def _null_chain(model: EHSAModel, pv: dict, opening: float):
         q_hi = 1e-6
         while excess_m(q_hi) < 0 and q_hi < 1.0:
             q_hi *= 4
-        q = brentq(excess_m, 0.0, q_hi, xtol=1e-16, rtol=1e-12)
+        q = _bracketed_root(excess_m, 0.0, q_hi, xtol=1e-16, rtol=1e-12)
         p_n = ps - _invert_orifice(q, k_va, c_va) - pipe(q)
         p_t = float(jet_pipe.captured_total_pressure(pv, q, rho, pr))
         return q, p_n, p_t, float(jet_pipe.blocked_receiver_pressures(pv, 0.0, q, rho, pr)[0])
@@ -260,7 +311,7 @@ def _null_chain(model: EHSAModel, pv: dict, opening: float):
     q_hi = 1e-6
     while excess(q_hi) < 0 and q_hi < 1.0:
         q_hi *= 4
-    q = brentq(excess, 0.0, q_hi, xtol=1e-16, rtol=1e-12)
+    q = _bracketed_root(excess, 0.0, q_hi, xtol=1e-16, rtol=1e-12)
     d_va, d_pipe, d_jet, d_rec, d_spill = drops(q)
     p_n = ps - d_va - d_pipe
     return q, p_n, p_n - d_jet, pr + d_spill
@@ -274,8 +325,6 @@ def _contact_rest(model: EHSAModel, pv: dict, which: str, drive: float) -> float
     The stops' contact laws are steep; starting Newton on them from the stop position itself leaves
     force residuals of 10⁴ N that it cannot recover from.
     """
-    from scipy.optimize import brentq
-
     from ehsa_sym import actuator, jet_pipe, torque_motor
     if which == "x_jp":
         f = lambda x: float(jet_pipe.armature_acceleration(
@@ -290,7 +339,7 @@ def _contact_rest(model: EHSAModel, pv: dict, which: str, drive: float) -> float
     a, b = 0.0, sg * 1.5 * lim
     if f(a) * f(b) > 0:
         return sg * lim
-    return brentq(f, min(a, b), max(a, b), xtol=1e-14)
+    return _bracketed_root(f, min(a, b), max(a, b), xtol=1e-14)
 
 
 def _initial_guess(model: EHSAModel, pv: dict, inputs: np.ndarray):
@@ -474,10 +523,13 @@ def equilibrium(model: EHSAModel, params: ParameterSet | None = None, inputs=Non
 class SimulationResult:
     """Time vector and every named signal (SI units).
 
-    Index with a signal name (``res["x"]``); ``res.signals`` is the dict.
+    Index with a signal name (``res["x"]``); ``res.signals`` is a read-only mapping of every named
+    signal, each computed on first access (a state is read as is; the first other signal requested
+    evaluates all the others in one pass): a caller that reads only the rod position pays for no
+    output evaluation.
     """
     t: np.ndarray
-    signals: dict
+    signals: Mapping
     states: np.ndarray
     alg: np.ndarray
     model_options: dict
@@ -511,33 +563,177 @@ class SimulationResult:
 # integration
 # ------------------------------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=16)
+def _dae_digest(model: EHSAModel) -> str:
+    """SHA-256 of the serialised DAE (every equation and its structure): the model part of a cache key."""
+    import hashlib
+    d = model.dae()
+    f = ca.Function("ehsa_dae", [d["x"], d.get("z", ca.SX(0, 1)), d["p"], d["u"], d["t"]],
+                    [d["ode"], d.get("alg", ca.SX(0, 1))])
+    return hashlib.sha256(f.serialize().encode()).hexdigest()
+
+
+class _GridIntegrator:
+    """The output-grid integrator of ``simulate``: ``F(x0, z0, p=[params; t_off], u)`` on ``n_out`` steps of h.
+
+    Wraps one time-scaled IDAS integrator (``_scaled_integrator``) that runs on the unit grid
+    τ = 0, 1, …, n_out with t = t_off + h·τ and dx/dτ = h·f: the output spacing h is a parameter, so one
+    integrator (compiled once, cached on disk) serves every output spacing and chunk length.  Time
+    scaling leaves IDAS's error test unchanged (the same states, the same tolerances); only the step
+    sizes are expressed in units of h.
+    """
+
+    def __init__(self, F, h: float, how: str):
+        self.F = F
+        self.h = float(h)
+        self.how = how
+
+    def __call__(self, x0, z0, p, u):
+        return self.F(x0=x0, z0=z0, p=np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), u=u)
+
+    def stats(self):
+        return self.F.stats()
+
+
 @functools.lru_cache(maxsize=64)
-def _integrator(model: EHSAModel, solver: str, n_out: int, t_chunk: float, rtol: float, atol: float,
-                max_step: float):
-    t_off = ca.SX.sym("t_off")
+def _scaled_integrator(model: EHSAModel, solver: str, n_out: int, rtol: float, atol: float, max_step_h: float):
+    """IDAS on the unit grid 0…n_out for dx/dτ = h·f(x, z, p, u, t_off + h·τ); compiled when possible."""
+    from . import compiled
+    t_off, h = ca.SX.sym("t_off"), ca.SX.sym("h")
     dae = model.dae()
     tau = model.t
-    sub = lambda e: ca.substitute(e, tau, tau + t_off)
-    d = {"x": dae["x"], "p": ca.vertcat(model.p, t_off), "u": model.u, "t": tau, "ode": sub(dae["ode"])}
+    sub = lambda e: ca.substitute(e, tau, t_off + h * tau)
+    d = {"x": dae["x"], "p": ca.vertcat(model.p, t_off, h), "u": model.u, "t": tau, "ode": h * sub(dae["ode"])}
     if "z" in dae:
         d["z"] = dae["z"]
         d["alg"] = sub(dae["alg"])
-    grid = np.linspace(0.0, t_chunk, n_out + 1)
-    opts = {"reltol": rtol, "abstol": atol, "max_num_steps": 20000, "max_step_size": max_step}
+    grid = np.arange(n_out + 1, dtype=float)
+    opts = {"reltol": rtol, "abstol": atol, "max_num_steps": 20000, "max_step_size": max_step_h}
     if solver == "idas":
         opts["calc_ic"] = True
-    return ca.integrator("ehsa_" + solver, solver, d, 0.0, grid, opts)
+    parts = {"dae": _dae_digest(model), "solver": solver, "n_out": int(n_out), "opts": opts, "time_scaled": 1}
+    return compiled.cached_function(parts, lambda extra: ca.integrator("ehsa_" + solver, solver, d, 0.0, grid,
+                                                                       {**opts, **extra}), name="ehsa_" + solver)
+
+
+@functools.lru_cache(maxsize=64)
+def _integrator(model: EHSAModel, solver: str, n_out: int, t_chunk: float, rtol: float, atol: float,
+                max_step: float):
+    """The integrator of one chunk: ``n_out`` output steps over ``t_chunk`` [s], p = [params; t_off].
+
+    Returns a callable ``F(x0=, z0=, p=, u=)`` with ``.stats()`` (a :class:`_GridIntegrator` on the
+    shared time-scaled integrator).
+    """
+    h = t_chunk / n_out
+    F, how = _scaled_integrator(model, solver, int(n_out), float(rtol), float(atol),
+                                float(round(max_step / h, 9)))
+    return _GridIntegrator(F, h, how)
 
 
 _SIGNAL_BLOCK = 2500
 
 
 @functools.lru_cache(maxsize=64)
-def _signal_map(model: EHSAModel, n: int):
-    """All signals as one (n_signals × n) matrix over n output points."""
+def _signal_map(model: EHSAModel, n: int, names: tuple | None = None):
+    """The named signals (default: all) as one (n_signals × n) matrix over n output points."""
+    names = tuple(model.signal_names()) if names is None else names
     f = ca.Function("ehsa_signal_vec", [model.x, model.z, model.u, model.p, model.t],
-                    [ca.vertcat(*[model.signals[k] for k in model.signal_names()])])
+                    [ca.vertcat(*[model.signals[k] for k in names])])
     return f.map(n)
+
+
+@functools.lru_cache(maxsize=16)
+def _direct_signals(model: EHSAModel) -> dict:
+    """Signals that are a state or an algebraic variable times its scale: name → ("x" | "z", index).
+
+    Found numerically (the signal function against every scaled variable at two random points, to a
+    relative 1e-13): such a signal is read from the integrated states without evaluating anything.
+    """
+    f = ca.Function("ehsa_signal_probe", [model.x, model.z, model.u, model.p, model.t],
+                    [ca.vertcat(*[model.signals[k] for k in model.signal_names()])])
+    rng = np.random.default_rng(12345)
+    trials = []
+    for _ in range(2):
+        x = rng.uniform(0.3, 1.7, model.x.numel())
+        z = rng.uniform(0.3, 1.7, model.z.numel())
+        u = rng.uniform(0.3, 1.7, model.u.numel())
+        p = rng.uniform(0.3, 1.7, model.p.numel())
+        with np.errstate(all="ignore"):
+            s = np.array(f(x, z, u, p, 0.37)).ravel()
+        trials.append((s, x * model.state_scale, z * model.alg_scale))
+    out = {}
+    for k, name in enumerate(model.signal_names()):
+        for kind, col in (("x", 1), ("z", 2)):
+            ref = [tr[col] for tr in trials]
+            hits = [i for i in range(len(ref[0]))
+                    if all(np.isfinite(tr[0][k]) and abs(tr[0][k] - r[i]) <= 1e-13 * abs(r[i]) for tr, r in
+                           zip(trials, ref))]
+            if hits:
+                out[name] = (kind, hits[0])
+                break
+        if name in out:
+            continue
+    return out
+
+
+class _LazySignals(Mapping):
+    """The named signals of a run (SI), computed on first access.
+
+    A signal that is a state or algebraic variable (``x``, ``p1``, ``x_jp1``, …) is a row of the
+    integrated states, taken as is; the first request of any other signal evaluates all the others in
+    one blockwise CasADi map over the output points (one conversion to numpy) and keeps them.  A signal
+    that comes out non-finite raises :class:`SimulationError` at that point.
+    """
+
+    def __init__(self, model, t, X, Z, U, pvec, scenario=""):
+        self._model, self._t, self._X, self._Z, self._U, self._p = model, t, X, Z, U, pvec
+        self._scenario = scenario
+        self._names = model.signal_names()
+        self._direct = _direct_signals(model)
+        self._values = {}
+        self._rest_done = False
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self):
+        return len(self._names)
+
+    def __contains__(self, name):
+        return name in self._model.signals
+
+    def __getitem__(self, name):
+        if name in self._values:
+            return self._values[name]
+        if name not in self._model.signals:
+            raise KeyError(name)
+        if name in self._direct:
+            kind, i = self._direct[name]
+            v = (self._X[i] * self._model.state_scale[i]) if kind == "x" else (self._Z[i] * self._model.alg_scale[i])
+            self._values[name] = v
+            return v
+        self._compute_rest()
+        return self._values[name]
+
+    def _compute_rest(self):
+        if self._rest_done:
+            return
+        names = tuple(k for k in self._names if k not in self._direct)
+        n = self._X.shape[1]
+        S_ = np.empty((len(names), n))
+        for k0 in range(0, n, _SIGNAL_BLOCK):     # blockwise: bounded memory, one matrix per block
+            k1 = min(n, k0 + _SIGNAL_BLOCK)
+            S_[:, k0:k1] = _signal_map(self._model, k1 - k0, names)(
+                self._X[:, k0:k1], self._Z[:, k0:k1], self._U[:, k0:k1], self._p, self._t[None, k0:k1]).full()
+        bad = ~np.all(np.isfinite(S_), axis=1)
+        if np.any(bad):
+            raise SimulationError(f"{self._scenario or 'simulation'}: signal '{names[int(np.argmax(bad))]}' "
+                                  f"became non-finite")
+        self._values.update({k: S_[i] for i, k in enumerate(names)})
+        self._rest_done = True
+
+    def __repr__(self):
+        return f"<signals of a run: {len(self._names)} names, {len(self._values)} evaluated>"
 
 
 @dataclass(frozen=True)
@@ -579,7 +775,7 @@ def _external_force(f_ext, tt: np.ndarray) -> np.ndarray:
 
 def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = None,
              params: ParameterSet | None = None, *, drive: str = "closed", drive_value=None,
-             scas=True, f_ext=0.0, dt_out: float = 1e-4, rtol: float = 1e-6, atol: float = 1e-7,
+             scas=True, f_ext=0.0, dt_out: float = 1e-4, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
              chunk: float | None = None, model_options: dict | None = None, scenario: str = "",
              initial=None) -> SimulationResult:
     """Simulate the EHSA.
@@ -607,7 +803,10 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     dt_out : float
         Output spacing [s].
     rtol, atol : float
-        IDAS tolerances (atol on the O(1)-scaled states).
+        IDAS tolerances (atol on the O(1)-scaled states).  The defaults (``DEFAULT_RTOL`` = 1e-4,
+        ``DEFAULT_ATOL`` = 1e-5) keep the rod position within 0.05 µm of a tight-tolerance (1e-10)
+        reference on the three 1-s thesis scenarios (tests/integration/test_accuracy_reference.py holds
+        it to 0.1 µm); tighten them for studies that need more.
     initial : (x0, z0) or None
         Scaled initial state; default: the equilibrium at the initial set point.
 
@@ -700,7 +899,7 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
             try:
                 with _captured_stderr() as cap:
                     out = Fi(x0=xk, z0=zk, p=pc, u=uc)
-                xf = np.array(out["xf"])
+                xf = out["xf"].full()           # one conversion per chunk and output
                 if not np.all(np.isfinite(xf)):
                     raise RuntimeError("non-finite state")
                 st = Fi.stats()
@@ -731,23 +930,16 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 f"Likely cause: {cause}. Last good state (t = {k0 * dt:.6g} s): "
                 + ", ".join(f"{k}={v:.4g}" for k, v in last.items()) + ".",
                 t_reached=k0 * dt, last_state=last, t_failed=t_failed, cause=kind)
-        X[:, k0 + 1:k0 + n_chunk + 1] = np.array(out["xf"])[:, 1:]
-        Z[:, k0 + 1:k0 + n_chunk + 1] = np.array(out["zf"])[:, 1:]
+        X[:, k0 + 1:k0 + n_chunk + 1] = xf[:, 1:]
+        Z[:, k0 + 1:k0 + n_chunk + 1] = out["zf"].full()[:, 1:]
         xk, zk = X[:, k0 + n_chunk], Z[:, k0 + n_chunk]
 
     n = n_total + 1
     X, Z, U = X[:, :n], Z[:, :n], U[:, :n]
-    names_sig = model.signal_names()
-    S = np.empty((len(names_sig), n))
-    block = _SIGNAL_BLOCK
-    for k0 in range(0, n, block):            # blockwise: bounded memory, one matrix per block
-        k1 = min(n, k0 + block)
-        S[:, k0:k1] = np.asarray(_signal_map(model, k1 - k0)(X[:, k0:k1], Z[:, k0:k1], U[:, k0:k1], pvec,
-                                                             t[None, k0:k1]))
-    bad = ~np.all(np.isfinite(S), axis=1)
-    if np.any(bad):
-        raise SimulationError(f"{scenario or 'simulation'}: signal '{names_sig[int(np.argmax(bad))]}' became non-finite")
-    signals = {name: S[i] for i, name in enumerate(names_sig)}
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
+        raise SimulationError(f"{scenario or 'simulation'}: the integrated state became non-finite",
+                              cause="non-finite")
+    signals = _LazySignals(model, t, X, Z, U, pvec, scenario)
     return SimulationResult(t=t, signals=signals, states=X * model.state_scale[:, None],
                             alg=Z * model.alg_scale[:, None], model_options=model.options, params=params,
                             scenario=scenario, stats=stats)
