@@ -31,10 +31,12 @@ gives the same results (a test checks both paths agree).
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -76,6 +78,27 @@ def _jit_options(cc: str) -> dict:
             "jit_options": {"compiler": cc, "flags": list(COMPILE_FLAGS), "verbose": False}}
 
 
+@contextlib.contextmanager
+def _scratch_dir():
+    """Run the block with a scratch directory as the current directory.
+
+    CasADi's shell compiler writes its object and shared library, and a reloaded function its scratch
+    source, into the *current* directory, and removes them itself when the function is freed; this keeps
+    them out of the user's working directory.  The directory (``<tmp>/ehsa-jit-<uid>``) is shared by all
+    processes (CasADi's file names are unique) and left in place.  (``os.chdir`` is process-wide: do not
+    build compiled functions from several threads at once.)
+    """
+    old = os.getcwd()
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    tmp = Path(tempfile.gettempdir()) / f"ehsa-jit-{uid}"
+    tmp.mkdir(mode=0o700, exist_ok=True)
+    os.chdir(tmp)
+    try:
+        yield tmp
+    finally:
+        os.chdir(old)
+
+
 def cache_key(parts: dict) -> str:
     """SHA-256 (hex, 32 characters) of ``parts`` plus the CasADi version and the compiler flags."""
     payload = {"parts": parts, "casadi": ca.__version__, "flags": list(COMPILE_FLAGS)}
@@ -85,6 +108,21 @@ def cache_key(parts: dict) -> str:
 def stats() -> dict:
     """Counts of this process: functions loaded from the cache, compiled, run interpreted, failures."""
     return dict(_STATS)
+
+
+def _store(f, path: Path) -> None:
+    """Save ``f`` to ``path`` atomically (temporary name + rename); a read-only cache is skipped."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.parent / f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
+        try:
+            f.save(str(tmp))
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+    except OSError:
+        pass            # the function still works, it is only not kept
 
 
 def cached_function(parts: dict, build, name: str = "f"):
@@ -110,10 +148,11 @@ def cached_function(parts: dict, build, name: str = "f"):
     if not compile_enabled():
         _STATS["interpreted"] += 1
         return build({}), "interpreted"
-    path = cache_dir() / f"{name}-{cache_key(parts)}.casadi"
+    path = (cache_dir() / f"{name}-{cache_key(parts)}.casadi").absolute()
     if path.exists():
         try:
-            f = ca.Function.load(str(path))
+            with _scratch_dir():
+                f = ca.Function.load(str(path))
             _STATS["loaded"] += 1
             return f, "loaded"
         except Exception:  # noqa: BLE001 - a stale or damaged file: rebuild it
@@ -123,17 +162,12 @@ def cached_function(parts: dict, build, name: str = "f"):
         _STATS["interpreted"] += 1
         return build({}), "interpreted"
     try:
-        f = build(_jit_options(cc))
+        with _scratch_dir():
+            f = build(_jit_options(cc))
+            _store(f, path)            # inside: the embedded binary is read from the scratch directory
     except Exception:  # noqa: BLE001 - the compiler failed (missing headers, …): run interpreted
         _STATS["compile_failed"] += 1
         _STATS["interpreted"] += 1
         return build({}), "interpreted"
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.parent / f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
-        f.save(str(tmp))
-        os.replace(tmp, path)
-    except OSError:
-        pass            # a read-only cache: the function still works, it is only not kept
     _STATS["compiled"] += 1
     return f, "compiled"
