@@ -524,8 +524,8 @@ class SimulationResult:
     """Time vector and every named signal (SI units).
 
     Index with a signal name (``res["x"]``); ``res.signals`` is a read-only mapping of every named
-    signal, each computed on first access (a state is read as is; the first other signal requested
-    evaluates all the others in one pass): a caller that reads only the rod position pays for no
+    signal, each computed on first access (a state is read as is, any other is evaluated over the
+    output points when first asked for; ``items()``/``values()``/``to_csv`` evaluate all in one pass): a caller that reads only the rod position pays for no
     output evaluation.
     """
     t: np.ndarray
@@ -551,6 +551,8 @@ class SimulationResult:
         """Write t and the signals (SI) to CSV, atomically."""
         from .io import atomic_write_text
         names = self.names if names is None else list(names)
+        if hasattr(self.signals, "evaluate"):
+            self.signals.evaluate(names)
         cols = [self.t] + [self.signals[n] for n in names]
         header = ",".join(["t"] + names)
         import io as _io
@@ -573,6 +575,21 @@ def _dae_digest(model: EHSAModel) -> str:
     return hashlib.sha256(f.serialize().encode()).hexdigest()
 
 
+# Absolute tolerance of a state relative to the scalar ``atol`` (which applies to the O(1)-scaled states):
+# the rod and load velocities are held 10× tighter, so that a velocity error sustained for 0.1 s moves the
+# rod by no more than the position's own tolerance (atol·x_scale = 10 nm at the default).  Without it a rod
+# held by stiction creeps: SCAS-off recentring on opposed springs ended 7 µm off a 1e-10 reference (0.02 µm
+# with it), for ≈ 5 % more steps on the sine.  Every other state keeps the scalar atol: loosening any one of
+# them 100× changed the sine's step count by under 7 % (bench/results.md).
+STATE_ATOL_FACTOR = {"v": 0.1, "v_load": 0.1}
+
+
+def state_tolerances(model: EHSAModel, atol: float) -> list:
+    """Absolute tolerances of [x; z] (scaled units): ``atol`` times ``STATE_ATOL_FACTOR`` of each state."""
+    names = list(model.state_names) + list(model.alg_names)
+    return [float(atol) * STATE_ATOL_FACTOR.get(n, 1.0) for n in names]
+
+
 class _GridIntegrator:
     """The output-grid integrator of ``simulate``: ``F(x0, z0, p=[params; t_off], u)`` on ``n_out`` steps of h.
 
@@ -587,12 +604,42 @@ class _GridIntegrator:
         self.F = F
         self.h = float(h)
         self.how = how
+        self._last_stats = None
 
     def __call__(self, x0, z0, p, u):
+        self._last_stats = None
         return self.F(x0=x0, z0=z0, p=np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), u=u)
 
+    def run(self, x0, z0, p, u):
+        """States on the chunk's grid, (X, Z) as numpy arrays (n_x × n_out+1, n_z × n_out+1).
+
+        Through CasADi's buffer interface: IDAS reads the inputs from and writes the outputs into numpy
+        memory directly (no DM round trip; ≈ 0.6 ms a chunk saved on the 1-s step).  A failure raises
+        the same RuntimeError as a plain call.
+        """
+        u = np.asarray(u, dtype=float)
+        args = [np.ascontiguousarray(x0, dtype=float).ravel(), np.ascontiguousarray(z0, dtype=float).ravel(),
+                np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), np.ascontiguousarray(u.T)]
+        xf = np.empty((u.shape[1], args[0].size))
+        zf = np.empty((u.shape[1], args[1].size))
+        buf, evaluate = self.F.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(xf))
+        buf.set_res(1, memoryview(zf))
+        self._last_stats = None
+        try:
+            evaluate()
+        finally:
+            try:
+                self._last_stats = buf.stats()
+            except RuntimeError:
+                self._last_stats = None
+        return xf.T, zf.T
+
     def stats(self):
-        return self.F.stats()
+        """IDAS statistics of the last call (``run`` or a plain call)."""
+        return self._last_stats if self._last_stats is not None else self.F.stats()
 
 
 @functools.lru_cache(maxsize=64)
@@ -608,12 +655,36 @@ def _scaled_integrator(model: EHSAModel, solver: str, n_out: int, rtol: float, a
         d["z"] = dae["z"]
         d["alg"] = sub(dae["alg"])
     grid = np.arange(n_out + 1, dtype=float)
-    opts = {"reltol": rtol, "abstol": atol, "max_num_steps": 20000, "max_step_size": max_step_h}
+    opts = {"reltol": rtol, "abstolv": state_tolerances(model, atol), "max_num_steps": 20000,
+            "max_step_size": max_step_h}
     if solver == "idas":
         opts["calc_ic"] = True
     parts = {"dae": _dae_digest(model), "solver": solver, "n_out": int(n_out), "opts": opts, "time_scaled": 1}
     return compiled.cached_function(parts, lambda extra: ca.integrator("ehsa_" + solver, solver, d, 0.0, grid,
                                                                        {**opts, **extra}), name="ehsa_" + solver)
+
+
+CHUNK_POINTS = 500                                    # output points per chunk by default
+_CHUNK_LADDER = (500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes of the chunks that make up a remainder
+
+
+def _chunk_sizes(n_total: int, n_chunk: int | None = None) -> list:
+    """Output points of each chunk: whole chunks of ``n_chunk`` (default ``CHUNK_POINTS``), then the
+    remainder split greedily into the sizes of ``_CHUNK_LADDER``.
+
+    Chunks are counted in output points, not seconds, so that every run (any output spacing, any
+    horizon) is made of a handful of chunk sizes, each one integrator compiled once per machine.
+    """
+    n_chunk = CHUNK_POINTS if n_chunk is None else int(n_chunk)
+    q, r = divmod(int(n_total), n_chunk)
+    sizes = [n_chunk] * q
+    for s in _CHUNK_LADDER:
+        if s < n_chunk:
+            while r >= s:
+                sizes.append(s)
+                r -= s
+    assert r == 0 and sum(sizes) == n_total
+    return sizes
 
 
 @functools.lru_cache(maxsize=64)
@@ -680,8 +751,9 @@ class _LazySignals(Mapping):
     """The named signals of a run (SI), computed on first access.
 
     A signal that is a state or algebraic variable (``x``, ``p1``, ``x_jp1``, …) is a row of the
-    integrated states, taken as is; the first request of any other signal evaluates all the others in
-    one blockwise CasADi map over the output points (one conversion to numpy) and keeps them.  A signal
+    integrated states, taken as is; any other is evaluated when first asked for, by a blockwise CasADi
+    map over the output points (one conversion to numpy), and kept.  ``evaluate(names)`` computes a
+    batch in one pass (``items()``, ``values()`` and ``SimulationResult.to_csv`` use it).  A signal
     that comes out non-finite raises :class:`SimulationError` at that point.
     """
 
@@ -691,7 +763,6 @@ class _LazySignals(Mapping):
         self._names = model.signal_names()
         self._direct = _direct_signals(model)
         self._values = {}
-        self._rest_done = False
 
     def __iter__(self):
         return iter(self._names)
@@ -712,13 +783,17 @@ class _LazySignals(Mapping):
             v = (self._X[i] * self._model.state_scale[i]) if kind == "x" else (self._Z[i] * self._model.alg_scale[i])
             self._values[name] = v
             return v
-        self._compute_rest()
+        self.evaluate([name])
         return self._values[name]
 
-    def _compute_rest(self):
-        if self._rest_done:
+    def evaluate(self, names):
+        """Evaluate the named signals not yet known in one pass (a batch is cheaper than one by one)."""
+        names = tuple(dict.fromkeys(k for k in names if k not in self._values and k not in self._direct))
+        for k in names:
+            if k not in self._model.signals:
+                raise KeyError(k)
+        if not names:
             return
-        names = tuple(k for k in self._names if k not in self._direct)
         n = self._X.shape[1]
         S_ = np.empty((len(names), n))
         for k0 in range(0, n, _SIGNAL_BLOCK):     # blockwise: bounded memory, one matrix per block
@@ -730,7 +805,14 @@ class _LazySignals(Mapping):
             raise SimulationError(f"{self._scenario or 'simulation'}: signal '{names[int(np.argmax(bad))]}' "
                                   f"became non-finite")
         self._values.update({k: S_[i] for i, k in enumerate(names)})
-        self._rest_done = True
+
+    def items(self):
+        self.evaluate(self._names)
+        return super().items()
+
+    def values(self):
+        self.evaluate(self._names)
+        return super().values()
 
     def __repr__(self):
         return f"<signals of a run: {len(self._names)} names, {len(self._values)} evaluated>"
@@ -807,6 +889,11 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         ``DEFAULT_ATOL`` = 1e-5) keep the rod position within 0.05 µm of a tight-tolerance (1e-10)
         reference on the three 1-s thesis scenarios (tests/integration/test_accuracy_reference.py holds
         it to 0.1 µm); tighten them for studies that need more.
+    chunk : float or None
+        Length [s] of the pieces the horizon is integrated in (each one IDAS call; a failure reports
+        the last good chunk).  Default: ``CHUNK_POINTS`` = 500 output points.  A remainder is split
+        into a few standard sizes, so a run of any length and spacing reuses the same (compiled,
+        cached) integrators.
     initial : (x0, z0) or None
         Scaled initial state; default: the equilibrium at the initial set point.
 
@@ -834,13 +921,11 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     n_total = max(1, int(round(t_end / dt_out)))
     dt = t_end / n_total
     t = np.arange(n_total + 1) * dt
-    chunk = min(t_end, 0.05 if chunk is None else chunk)
-    n_chunk = max(1, int(round(chunk / dt)))
-    n_chunks = math.ceil(n_total / n_chunk)
+    sizes = _chunk_sizes(n_total, None if chunk is None else max(1, int(round(min(t_end, chunk) / dt))))
 
     # inputs per output interval (piecewise constant on [t_k, t_k+1): evaluated at the interval start)
     names = model.input_names
-    U = np.zeros((len(names), n_chunks * n_chunk + 1))
+    U = np.zeros((len(names), n_total + 1))
     tt = np.arange(U.shape[1]) * dt
     if drive == "closed":
         sig = as_signal(Step(0.0) if setpoint is None else setpoint)
@@ -875,9 +960,8 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     else:
         x0, z0 = (np.asarray(a, dtype=float) for a in initial)
 
-    F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, max(dt * n_chunk, 1e-6))
-    X = np.empty((len(x0), n_chunks * n_chunk + 1))
-    Z = np.empty((len(z0), n_chunks * n_chunk + 1))
+    X = np.empty((len(x0), n_total + 1))
+    Z = np.empty((len(z0), n_total + 1))
     X[:, 0], Z[:, 0] = x0, z0
     stats = {"nsteps": 0, "nfevals": 0, "njevals": 0, "retries": 0, "idas_messages": []}
 
@@ -886,8 +970,9 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
             if line.strip() and len(stats["idas_messages"]) < 10:
                 stats["idas_messages"].append(f"chunk from t = {k0 * dt:.6g} s: {line.strip()[:200]}")
     xk, zk = x0, z0
-    for c in range(n_chunks):
-        k0 = c * n_chunk
+    k0 = 0
+    for n_chunk in sizes:
+        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, max(dt * n_chunk, 1e-6))
         # CasADi holds input column j on the interval (t_{j-1}, t_j] of the output grid: column j carries
         # the input of the interval that *ends* at grid point j (U[:, k] is the input on [t_k, t_{k+1}))
         uc = np.concatenate([U[:, k0:k0 + 1], U[:, k0:k0 + n_chunk]], axis=1)
@@ -898,8 +983,12 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
             Fi = F if attempt == 0 else _integrator(model, "idas", n_chunk, n_chunk * dt, rt, at, dt)
             try:
                 with _captured_stderr() as cap:
-                    out = Fi(x0=xk, z0=zk, p=pc, u=uc)
-                xf = out["xf"].full()           # one conversion per chunk and output
+                    if hasattr(Fi, "run"):
+                        xf, zf = Fi.run(xk, zk, pc, uc)      # straight into numpy memory
+                    else:                                      # any CasADi integrator (tests swap it in)
+                        out = Fi(x0=xk, z0=zk, p=pc, u=uc)
+                        xf, zf = out["xf"].full(), out["zf"].full()
+                out = True
                 if not np.all(np.isfinite(xf)):
                     raise RuntimeError("non-finite state")
                 st = Fi.stats()
@@ -931,8 +1020,9 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 + ", ".join(f"{k}={v:.4g}" for k, v in last.items()) + ".",
                 t_reached=k0 * dt, last_state=last, t_failed=t_failed, cause=kind)
         X[:, k0 + 1:k0 + n_chunk + 1] = xf[:, 1:]
-        Z[:, k0 + 1:k0 + n_chunk + 1] = out["zf"].full()[:, 1:]
+        Z[:, k0 + 1:k0 + n_chunk + 1] = zf[:, 1:]
         xk, zk = X[:, k0 + n_chunk], Z[:, k0 + n_chunk]
+        k0 += n_chunk
 
     n = n_total + 1
     X, Z, U = X[:, :n], Z[:, :n], U[:, :n]
