@@ -553,12 +553,10 @@ class SimulationResult:
         names = self.names if names is None else list(names)
         if hasattr(self.signals, "evaluate"):
             self.signals.evaluate(names)
-        cols = [self.t] + [self.signals[n] for n in names]
-        header = ",".join(["t"] + names)
-        import io as _io
-        buf = _io.StringIO()
-        np.savetxt(buf, np.column_stack(cols), delimiter=",", header=header, comments="", fmt="%.9g")
-        atomic_write_text(path, buf.getvalue())
+        cols = np.column_stack([self.t] + [self.signals[n] for n in names])
+        row = ",".join(["{:.9g}"] * cols.shape[1])       # the same text as numpy.savetxt(fmt="%.9g"), faster
+        text = ",".join(["t"] + names) + "\n" + "\n".join([row.format(*r) for r in cols.tolist()]) + "\n"
+        atomic_write_text(path, text)
 
 
 # ------------------------------------------------------------------------------------------------
