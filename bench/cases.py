@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import time
 
 import numpy as np
@@ -29,11 +30,11 @@ from .timing import Series, interleave, summary, timed, traced_peak
 
 REF_TOL = 1e-10          # reference: IDAS rtol = atol on the scaled states
 REF_CHECK_TOL = 1e-12    # the reference's own error is estimated against this
-OURS_RTOL, OURS_ATOL = 1e-6, 1e-7      # simulate() defaults
+OURS_RTOL, OURS_ATOL = S.DEFAULT_RTOL, S.DEFAULT_ATOL      # simulate() defaults
 CMP_DT = 1e-4            # output grid of the method comparison [s]
 FIX_DT = 2e-5            # output grid of the fixed-step comparison [s] (every 20th step of 1 µs)
-SCIPY_LADDER = (1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
-OURS_LADDER = (1e-6, 1e-7, 1e-8, 1e-9)
+SCIPY_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+OURS_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 FIRST_STEP = 1e-6        # solve_ivp first step [s]
 
 
@@ -161,8 +162,16 @@ def build_times(rounds=3) -> dict:
     def build():
         return build_model(**{k: v for k, v in model.options.items() if k != "fluid"}, fluid=model.fluid.name)
 
-    def integ():
-        return S._integrator.__wrapped__(model, "idas", 2500, 0.05, OURS_RTOL, OURS_ATOL, 0.05)
+    def integ():          # the interpreted integrator, created from the expressions
+        old = os.environ.get("EHSA_COMPILE")
+        os.environ["EHSA_COMPILE"] = "0"
+        try:
+            return S._scaled_integrator.__wrapped__(model, "idas", 500, OURS_RTOL, OURS_ATOL, 500.0)
+        finally:
+            os.environ.pop("EHSA_COMPILE") if old is None else os.environ.__setitem__("EHSA_COMPILE", old)
+
+    def integ_cached():   # the compiled integrator, reloaded from the on-disk cache
+        return S._scaled_integrator.__wrapped__(model, "idas", 500, OURS_RTOL, OURS_ATOL, 500.0)
 
     def sigmap():
         return model.signal_function().map(50001)
@@ -175,7 +184,8 @@ def build_times(rounds=3) -> dict:
         return L._jacobian_function.__wrapped__(model, ("v_fb",))
 
     def cold():
-        for f in (S.get_model, S._integrator, S._signal_map, S._rootfinders):
+        for f in (S.get_model, S._integrator, S._scaled_integrator, S._signal_map, S._rootfinders,
+                  S._dae_digest, S._direct_signals):
             f.cache_clear()
         S._LAST_EQUILIBRIUM.clear()
         return S.simulate(Step(1.5e-3), t_end=1.0)
@@ -183,7 +193,9 @@ def build_times(rounds=3) -> dict:
     def warm():
         return S.simulate(Step(1.5e-3), t_end=1.0)
 
-    cases = {"build_model": build, "integrator_creation": integ, "signal_map_creation": sigmap,
+    integ_cached()                          # fills the cache if it is empty (compiles once)
+    cases = {"build_model": build, "integrator_creation": integ, "integrator_load_compiled": integ_cached,
+             "signal_map_creation": sigmap,
              "rootfinder_creation": rootf, "jacobian_function_creation": jacf,
              "simulate_step_1s_cold": cold, "simulate_step_1s_warm": warm}
     ser = interleave(cases, rounds)
@@ -192,13 +204,15 @@ def build_times(rounds=3) -> dict:
     out = {"times": res,
            "notes": {
                "build_model": "ehsa_sym.build_model(): SX expressions of the DAE and its 43 signals",
-               "integrator_creation": "casadi.integrator('idas') over simulate()'s default chunk (2500 outputs, "
-                                      "0.05 s) incl. the time-offset substitution",
+               "integrator_creation": "casadi.integrator('idas'), interpreted (EHSA_COMPILE=0), over simulate()'s "
+                                      "default chunk (500 outputs) incl. the time scaling",
+               "integrator_load_compiled": "the compiled integrator reloaded from the on-disk cache "
+                                           "(analysis/compiled.py; the JIT compile itself happens once per machine)",
                "signal_map_creation": "signal Function + map over 50001 output points",
                "rootfinder_creation": "equilibrium solvers: Newton, KINSOL and the Ipopt fallback",
                "jacobian_function_creation": "the linearisation's AD Jacobian Function",
-               "simulate_step_1s_cold": "first simulate(Step(1.5 mm), 1 s) with every cache cleared "
-                                        "(build + creation + equilibrium + solve + signals)",
+               "simulate_step_1s_cold": "first simulate(Step(1.5 mm), 1 s) with every in-process cache cleared "
+                                        "(build + integrator load from disk + equilibrium + solve)",
                "simulate_step_1s_warm": "the same call again (caches warm): the solve alone"},
            "model_size": {"states": m.x.numel(), "algebraic": m.z.numel(), "inputs": m.u.numel(),
                           "parameters": m.p.numel(), "signals": len(m.signals),
@@ -247,6 +261,20 @@ def instrument_simulate():
                 except RuntimeError:
                     pass
 
+        def run(self, *a):
+            t0 = time.perf_counter()
+            try:
+                return self.F.run(*a)
+            finally:
+                acc["integrator_s"] += time.perf_counter() - t0
+                acc["integrator_calls"] += 1
+                try:
+                    st = self.F.stats()
+                    for k in ("t_wall_daeF", "t_wall_jacF", "n_call_daeF", "n_call_jacF"):
+                        acc[k] += st.get(k, 0)
+                except RuntimeError:
+                    pass
+
         def stats(self):
             return self.F.stats()
 
@@ -270,8 +298,18 @@ def instrument_simulate():
         S.equilibrium, S._integrator, S._signal_map = orig_eq, orig_int, orig_map
 
 
+def _with_x(r):
+    r["x"]
+    return r
+
+
+def _with_all(r):
+    dict(r.signals.items())
+    return r
+
+
 def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> dict:
-    """Each 1-s scenario by ``simulate()`` with its defaults (dt_out 0.1 ms, rtol 1e-6): wall, RTF, stats.
+    """Each 1-s scenario by ``simulate()`` with its defaults (dt_out 0.1 ms, rtol 1e-4): wall, RTF, stats.
 
     Also: the same with a sparse output grid (1 ms) to separate the output cost, a phase breakdown
     (instrumented run), and the error against the reference on the default grid.
@@ -284,10 +322,13 @@ def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> 
         S.simulate(sig, t_end=0.05, dt_out=1e-3)
     cases = {}
     for name, sig in sigs.items():
-        cases[f"{name}/default"] = (lambda s=sig: S.simulate(s, t_end=1.0))
-        cases[f"{name}/dt_out_1ms"] = (lambda s=sig: S.simulate(s, t_end=1.0, dt_out=1e-3))
+        # each timed run reads the rod position (signals are computed on demand: reading x costs nothing more)
+        cases[f"{name}/default"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0)))
+        cases[f"{name}/dt_out_1ms"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0, dt_out=1e-3)))
+        cases[f"{name}/all_signals"] = (lambda s=sig: _with_all(S.simulate(s, t_end=1.0)))
         if one_chunk:
-            cases[f"{name}/dt_out_1ms_one_chunk"] = (lambda s=sig: S.simulate(s, t_end=1.0, dt_out=1e-3, chunk=1.0))
+            cases[f"{name}/dt_out_1ms_one_chunk"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0, dt_out=1e-3,
+                                                                                      chunk=1.0)))
     ser = interleave(cases, rounds)
     for name, sig in sigs.items():
         d = ser[f"{name}/default"]
@@ -298,7 +339,9 @@ def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> 
                  "wall": st, "rtf": st["median"] / 1.0,
                  "integrator_steps": r.stats["nsteps"], "residual_evals": r.stats["nfevals"],
                  "jacobian_evals": r.stats["njevals"], "retries": r.stats["retries"],
-                 "wall_dt_out_1ms": d1.stats(), "rtf_dt_out_1ms": d1.stats()["median"]}
+                 "wall_dt_out_1ms": d1.stats(), "rtf_dt_out_1ms": d1.stats()["median"],
+                 "wall_all_signals": ser[f"{name}/all_signals"].stats(),
+                 "timed_run": "simulate(sig, t_end=1.0) then res['x'] (all_signals: every named signal evaluated)"}
         if one_chunk:
             entry["wall_dt_out_1ms_one_chunk"] = ser[f"{name}/dt_out_1ms_one_chunk"].stats()
         if trace:
@@ -309,7 +352,7 @@ def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> 
             tot = time.perf_counter() - t0
         acc["total_s"] = tot
         acc["other_s"] = tot - acc["equilibrium_s"] - acc["integrator_s"] - acc["signals_s"]
-        acc["other_note"] = "input grid, DM→numpy conversion of states and 43 signals, finiteness checks"
+        acc["other_note"] = "input grid, chunk bookkeeping, finiteness checks (signals: none requested here)"
         entry["breakdown"] = acc
         if with_reference:
             # reference on the run's own output grid, with the same input timing

@@ -1,6 +1,8 @@
 """Markdown rendering of bench/results.json (bench/results.md)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 
 def _s(v):
     """A duration [s] with a readable unit."""
@@ -56,52 +58,159 @@ def readme_section(res) -> str:
     """The short table for the README (latest figures and the machine)."""
     c = res["cases"]
     m = res["machine"]
+    shared = res.get("loadavg_start") and max(res["loadavg_start"][:1] + (res.get("loadavg_end") or [0])[:1]) > 1.2
     lines = ["## Performance", "",
              f"Latest `{res['command']}` ({res['machine']['date_utc'][:10]}, commit {m.get('git_commit')}) on "
-             f"{_machine_line(m)}; one core. Full tables: `bench/results.md`.", ""]
+             f"{_machine_line(m)}; one core"
+             + (" (the machine was shared with other jobs during the run: wall times carry that noise, CPU "
+                "times less)" if shared else "")
+             + ". Full tables, tolerances, references and what each solver was given: `bench/results.md`; "
+               "work against precision: `bench/work_precision.png`. Regenerate everything with `python -m bench`.",
+             ""]
     rows = []
     sc = c.get("scenarios", {})
-    fx = c.get("fixed_step", {})
+    sp = c.get("speed_compare", {})
     mt = c.get("methods", {})
     for name, v in sc.items():
-        if "wall" not in v:
+        if not isinstance(v, dict) or "wall" not in v:
             continue
-        r = [f"{name} (1 s)", _s(v["wall"]["median"]), f"{v['rtf']:.2g}", v["integrator_steps"]]
-        b = mt.get(name, {}).get("scipy_bdf", {})
+        r = [f"{name} (1 s)", _s(v["wall"]["median"]), _s(v["wall"].get("cpu_median")), f"{v['rtf']:.2g}",
+             v["integrator_steps"], _e(v.get("error_vs_reference_m"))]
+        cc = sp.get(name, {}) if isinstance(sp, dict) else {}
+        best = None
+        for k, d in cc.items():
+            if k.startswith("scipy_") and isinstance(d, dict) and "wall" in d:
+                if best is None or d["wall"]["median"] < best[1]["wall"]["median"]:
+                    best = (k, d)
+        r.append(f"{_x(best[1]['time_over_ours'])} ({best[0].split('_')[1].upper()}, {cc['window_s']:g} s)"
+                 if best else "–")
+        b = mt.get(name, {}).get("scipy_bdf", {}) if isinstance(mt.get(name), dict) else {}
         r.append(_x(b["wall"]["median"] / mt[name]["ours"]["wall"]["median"]) if "wall" in b else "–")
-        o = fx.get(name, {}).get("ode14x_1us")
-        r.append(_x(o["speedup_ours"]) if o else "–")
         rows.append(r)
     if rows:
-        lines.append(_table(["scenario", "wall (simulate)", "real-time factor", "IDAS steps",
-                             "vs scipy BDF (equal accuracy)", "vs fixed-step 1 µs ode14x"], rows))
+        lines.append(_table(["scenario", "wall (simulate)", "CPU", "real-time factor", "IDAS steps",
+                             "rod error vs 1e-10 ref.", "vs best scipy, same CasADi RHS + exact Jacobian",
+                             "vs scipy BDF, pure-Python twin"], rows))
         lines.append("")
     extra = []
+    cl = c.get("cli_cold", {})
+    if "wall" in cl:
+        extra.append(["`ehsa simulate` 1-s step, process start → files written", _s(cl["wall"]["median"])])
+    cp = c.get("campaign", {})
+    if "wall_s" in cp:
+        extra.append([f"`ehsa sweep` thesis campaign ({cp.get('cases', 11)} cases × 40 frequencies, 2 workers)",
+                      f"{_s(cp['wall_s'])}" + ("" if cp.get("returncode") == 0 else " (failed)")])
     b = c.get("build", {})
     if "times" in b:
-        extra.append(["model build + Function creation", _s(b["build_total_s"])])
-        extra.append(["first simulate() (cold, step 1 s)", _s(b["times"]["simulate_step_1s_cold"]["median"])])
+        extra.append(["first simulate() in a process (step 1 s, compiled integrator from the disk cache)",
+                      _s(b["times"]["simulate_step_1s_cold"]["median"])])
     lb = c.get("linearisation", {})
     if "warm" in lb:
         extra.append(["linearisation + 1000-point Bode (warm / cold)",
                       f"{_s(lb['warm']['median'])} / {_s(lb['cold']['median'])}"])
-    fr = c.get("frequency_campaign", {})
-    if "extrapolated_serial_s" in fr:
-        extra.append([f"frequency campaign, {fr['campaign']['points']} sine tests (extrapolated)",
-                      f"{_s(fr['extrapolated_serial_s'])} on 1 core, ≈ {_s(fr['extrapolated_2_workers_s'])} on 2"])
     ip = c.get("ipopt_sizing", {})
     if ip.get("status") == "measured":
         extra.append(["Ipopt sizing (build + solve, iterations)",
                       f"{_s(ip['build']['median'])} + {_s(ip['solve']['median'])}, {ip['iterations']} it."])
-    elif ip:
-        extra.append(["Ipopt sizing", ip.get("status")])
     if extra:
         lines.append(_table(["task", "time"], extra))
         lines.append("")
     met = [f"{'✔' if t['met'] else '✘'} {t['target']}" for t in res.get("targets", [])]
     if met:
-        lines.append("Targets (issue 5): " + "; ".join(met) + ".")
+        lines.append("Targets: " + "; ".join(met) + ".")
+        lines.append("")
+    miss = [t for t in res.get("targets", []) if not t["met"]]
+    if miss:
+        lines.append("Missed targets, by how much, and where the time goes: `bench/results.md`, section "
+                     "*Issue 14*.")
     return "\n".join(lines) + "\n"
+
+
+def update_readme(res, path) -> None:
+    """Replace the README's ``## Performance`` section (up to the next ``## `` heading) by the new one."""
+    from analysis.io import atomic_write_text
+    path = Path(path)
+    if not path.exists():
+        return
+    text = path.read_text()
+    start = text.find("\n## Performance\n")
+    if start < 0:
+        return
+    end = text.find("\n## ", start + 5)
+    end = len(text) if end < 0 else end
+    atomic_write_text(path, text[:start + 1] + readme_section(res).rstrip() + "\n" + text[end:])
+
+
+def speed_section(res) -> list:
+    """Issue 14: the comparisons with what each solver was given, work–precision, CLI, campaign, misses."""
+    c = res["cases"]
+    L = ["## Issue 14: speed, and what each solver was given", ""]
+    sp = c.get("speed_compare", {})
+    if isinstance(sp, dict) and "failed" not in sp:
+        L += ["Ours = `simulate()` with its defaults (rtol 1e-4, atol 1e-5 on the O(1)-scaled states, rod and load "
+              "velocities 10× tighter), compiled CasADi DAE (`jit`, reloaded from the on-disk cache), exact sparse "
+              "AD Jacobian, IDAS; timed end to end in a warm process: equilibrium, chunked integration and reading "
+              "`res['x']`. scipy = `solve_ivp` on the same model reduced to an ODE (the algebraic inlet flows solved "
+              "in every right-hand-side call by a CasADi Newton rootfinder on the model's own equations; the ODE part "
+              "and that residual JIT-compiled like ours) with the exact Jacobian through the rootfinder (`jac=`); its "
+              "function building is not timed, the equilibrium start is given. scipy's rtol is tightened (atol = "
+              "rtol/10) until its error ≤ ours. Error: max |x − x_ref| of the rod on the 0.1 ms grid against IDAS at "
+              "rtol = atol = 1e-10 (its own error against 1e-12 given per scenario).", ""]
+        for name, v in sp.items():
+            if not isinstance(v, dict) or "ours" not in v:
+                continue
+            ref = v.get("reference", {})
+            L += [f"**{name}**, window {v['window_s']:g} s (reference: {ref.get('nsteps')} IDAS steps, own error "
+                  f"≈ {_e(ref.get('self_error_m'))})", ""]
+            rows = []
+            for k, d in v.items():
+                if not isinstance(d, dict) or "wall" not in d:
+                    continue
+                ev = (f"{d['integrator_steps']} steps / {d['residual_evals']} res" if k == "ours" else
+                      f"{d.get('nfev')} RHS / {d.get('njev')} Jac / {d.get('nlu')} LU")
+                rows.append([k, d.get("rhs", "–"), f"rtol {d['rtol']:g}, atol {d['atol']:g}", _e(d["error_m"]),
+                             _rng(d['wall']), _s(d["wall"].get("cpu_median")),
+                             "1.0×" if k == "ours" else _x(d["time_over_ours"]), ev,
+                             d.get("startup_included", "–")])
+            L += [_table(["method", "right-hand side given", "tolerance", "error", "wall median [min–max]", "CPU",
+                          "time / ours", "evaluations", "start-up included"], rows), ""]
+            tun = [f"{k}: " + ", ".join(f"rtol {t['rtol']:g} → {_e(t.get('error_m'))}" for t in d.get("tuning", [])
+                                        if "error_m" in t)
+                   for k, d in v.items() if isinstance(d, dict) and d.get("tuning")]
+            if tun:
+                L += ["Tolerance tuning: " + "; ".join(tun) + ".", ""]
+    wp = c.get("work_precision", {})
+    if isinstance(wp, dict) and "failed" not in wp and wp:
+        L += ["### Work against precision", "",
+              "Each solver over a range of tolerances (rtol; atol = rtol/10), wall time against the rod error "
+              "against the 1e-10 reference: `bench/work_precision.png`.", "", "![work–precision](work_precision.png)",
+              ""]
+        for name, v in wp.items():
+            if not isinstance(v, dict) or "curves" not in v:
+                continue
+            rows = []
+            for label, pts in v["curves"].items():
+                for p in pts:
+                    if "error_m" in p:
+                        rows.append([label, f"{p['rtol']:g}", _e(p["error_m"]), _s(p["wall"]["median"]),
+                                     _s(p["wall"].get("cpu_median"))])
+                    elif "stopped" in p or "failed" in p:
+                        rows.append([label, f"{p.get('rtol') or '–'}", p.get("stopped") or p.get("failed"), "–", "–"])
+            L += [f"**{name}**, {v['window_s']:g} s", "", _table(["solver", "rtol", "error", "wall", "CPU"], rows), ""]
+    cl = c.get("cli_cold", {})
+    if "wall" in cl:
+        ph = cl.get("phases_s", {})
+        L += ["### `ehsa simulate` from process start", "",
+              f"`{cl['command']}`: {_s(cl['wall']['median'])} [{_rng(cl['wall'])}] wall, CPU {_s(cl['cpu_median_s'])} "
+              f"(median of {cl['wall']['n']} fresh processes; threshold {cl['threshold_s']:g} s). Phases of the same "
+              "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + ".", ""]
+    cp = c.get("campaign", {})
+    if "wall_s" in cp:
+        L += ["### Nonlinear frequency campaign", "",
+              f"`{cp['command']}`: {_s(cp['wall_s'])} wall, {_s(cp['cpu_children_s'])} CPU in the workers "
+              f"(return code {cp['returncode']}; threshold {cp['threshold_s']:g} s). Steady-state criterion: "
+              f"{cp.get('steady_state_criterion', '–')}.", ""]
+    return L
 
 
 def where_time_goes(res) -> list:
@@ -119,17 +228,19 @@ def where_time_goes(res) -> list:
             f"equilibrium {_s(b['equilibrium_s'])} ({100 * b['equilibrium_s'] / tot:.0f} %), IDAS "
             f"{_s(b['integrator_s'])} in {b['integrator_calls']} chunk calls ({100 * b['integrator_s'] / tot:.0f} %; "
             f"of which residual evaluations {_s(b['t_wall_daeF'])} for {b['n_call_daeF']} calls and Jacobians "
-            f"{_s(b['t_wall_jacF'])}), the 43 output signals on every output point {_s(b['signals_s'])} "
-            f"({100 * b['signals_s'] / tot:.0f} %), DM→numpy conversion and checks {_s(b['other_s'])} "
+            f"{_s(b['t_wall_jacF'])}), output signals {_s(b['signals_s'])} "
+            f"({100 * b['signals_s'] / tot:.0f} %; computed on demand, none requested here), the rest "
+            f"(input grid, bookkeeping, checks) {_s(b['other_s'])} "
             f"({100 * b['other_s'] / tot:.0f} %). With a 1 ms output grid the same run takes "
             f"{_s(v['wall_dt_out_1ms']['median'])} (RTF {v['rtf_dt_out_1ms']:.2g}).")
     sw = c.get("tolerance_sweep", {})
     if sw.get("rows"):
         parts = [f"rtol {r['rtol']:g}: {r['nsteps']} steps, {_s(r['wall']['median'])}, error {_e(r['error_m'])}"
                  for r in sw["rows"]]
-        out.append(f"**Tolerances ({sw['scenario']}, {sw['t_end_s']:g} s):** " + "; ".join(parts) + ". The default rtol 1e-6 / "
-                   "atol 1e-7 on the O(1)-scaled states resolves the rod to well below a nanometre; the "
-                   "step count, not the cost per step, sets the time.")
+        out.append(f"**Tolerances ({sw['scenario']}, {sw['t_end_s']:g} s):** " + "; ".join(parts) + ". The default rtol 1e-4 / "
+                   "atol 1e-5 on the O(1)-scaled states keeps the rod within 0.05 µm of the 1e-10 reference "
+                   "(tests/integration/test_accuracy_reference.py holds it to 0.1 µm); the step count, not the "
+                   "cost per step, sets the time.")
     sm = c.get("smoothing_sensitivity", {})
     if sm.get("rows"):
         base = sm["rows"][0]["nsteps"]
@@ -144,7 +255,7 @@ def where_time_goes(res) -> list:
                    f"({v['wall']['median'] / v['nsteps'] * 1e6:.1f} µs/step, residuals {_s(v['t_wall_daeF'])}, "
                    f"Jacobians {_s(v['t_wall_jacF'])}); the same DAE JIT-compiled by gcc -O1 "
                    f"{_s(j['wall']['median'])} ({js['speedup_jit']:.2f}×, compile {_s(j['first_call_incl_build_s'])} "
-                   f"once). The rest of a step is IDAS itself (BDF bookkeeping, the sparse LU of the 22×22 "
+                   f"once; simulate() itself now runs a -O2 compiled integrator from the on-disk cache). The rest of a step is IDAS itself (BDF bookkeeping, the sparse LU of the 22×22 "
                    f"iteration matrix).")
     pr = c.get("profile", {})
     if pr.get("top_by_tottime"):
@@ -171,9 +282,8 @@ def where_time_goes(res) -> list:
                       f"{_s(v['ours_core']['wall']['median'])}")
     if ov:
         out.append("**simulate() against the bare integrator (0.1 ms output):** " + "; ".join(ov) + ". The "
-                   "difference is the post-processing (43 signals on every output point, DM→numpy) and the "
-                   "50 ms chunking; it decides the comparison with scipy for the step and trapezoid, where the "
-                   "integration itself is short.")
+                   "difference is the equilibrium, the chunking (500 output points a chunk, one IDAS restart each) "
+                   "and reading the rod position; signals are computed only on demand.")
     for name, v in mt.items():
         b = v.get("scipy_bdf", {}) if isinstance(v, dict) else {}
         if "n_rhs" in b and "wall" in b:
@@ -224,6 +334,13 @@ def render(res) -> str:
                     elif t["id"] == "vs_fixed_step":
                         parts.append(f"{k} {_x(d['speedup'])} (vs implicit Euler 1 µs "
                                      f"{_x(d['speedup_vs_implicit_euler'])})")
+                    elif t["id"] == "rtf14":
+                        parts.append(f"{k} {d['rtf']:.2g} (CPU {_g(d['rtf_cpu'], '{:.2g}')}; threshold "
+                                     f"{d['threshold']:g})")
+                    elif t["id"] == "vs_scipy_casadi":
+                        parts.append(f"{k} {_x(d['speedup_wall'])} vs {d['fastest_scipy']} (CPU "
+                                     f"{_x(d['speedup_cpu'])}; scipy rtol {d['scipy_rtol']:g}: {_e(d['scipy_error_m'])}, "
+                                     f"ours {_e(d['ours_error_m'])}; {d['window_s']:g} s window)")
                     elif t["id"] == "rtf":
                         parts.append(f"{k} {d['rtf']:.2g} (CPU {_g(d['rtf_cpu'], '{:.2g}')}; 1 ms output grid "
                                      f"{d['rtf_dt_out_1ms']:.2g})")
@@ -235,6 +352,7 @@ def render(res) -> str:
                      "where simulate()'s per-output-point cost weighs little; the full run's 1-s windows are "
                      "the reference figures for the ratios.")
         L.append("")
+    L += speed_section(res)
 
     # scenarios
     sc = c.get("scenarios", {})

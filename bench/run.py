@@ -23,6 +23,8 @@ MODES = {
         lin_rounds=5,
         freq_idx=(0, 13, 26, 39), freq_cases=((5.0, 20.0),),
         ipopt_rounds=1, freq_pool_check=False,
+        speed_windows={"step": 0.1, "trapezoid": 0.1, "sine": 0.02}, speed_rounds=2,
+        wp_scenarios=(("step", 0.1),), wp_tols=(1e-3, 1e-5, 1e-7), campaign=False, cli_rounds=1,
     ),
     "full": dict(
         build_rounds=5, scenario_rounds=5, scenario_one_chunk=True, scenario_trace=True, scenario_reference=True,
@@ -33,10 +35,17 @@ MODES = {
         lin_rounds=20,
         freq_idx=tuple(range(0, 40, 4)) + (39,), freq_cases=((5.0, 20.0), (2.0, -40.0), (8.0, 130.0), (8.0, 20.0)),
         ipopt_rounds=3, freq_pool_check=True,
+        speed_windows={"step": 1.0, "trapezoid": 1.0, "sine": 0.2}, speed_rounds=3,
+        wp_scenarios=(("step", 1.0), ("sine", 0.2)), wp_tols=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8), campaign=True,
+        cli_rounds=3,
     ),
 }
 
 TARGETS = {
+    "rtf14": {"step": 0.03, "trapezoid": 0.03, "sine": 0.1, "sine_aim": 0.05},
+    "scipy_casadi": dict(threshold=10.0),
+    "cli_s": dict(threshold=1.5),
+    "campaign_s": dict(threshold=60.0),
     "scipy_bdf": dict(threshold=10.0, aim=30.0),
     "fixed_step": dict(threshold=50.0),
     "rtf": dict(threshold=0.1, aim=0.02),
@@ -78,6 +87,59 @@ def evaluate_targets(res: dict) -> list:
     out = []
     def ok(d):
         return {k: v for k, v in (d or {}).items() if isinstance(v, dict) and "failed" not in v}
+
+    # issue 14 -------------------------------------------------------------------------------
+    sc = ok(res["cases"].get("scenarios"))
+    if sc:
+        t = TARGETS["rtf14"]
+        per = {k: {"rtf": v["rtf"], "rtf_cpu": v["wall"].get("cpu_median"), "threshold": t[k]}
+               for k, v in sc.items() if k in t}
+        miss = {k: d["rtf"] / d["threshold"] for k, d in per.items() if d["rtf"] > d["threshold"]}
+        out.append({"id": "rtf14", "target": "real-time factor through simulate() defaults, 1-s thesis runs, one "
+                                              "core: ≤ 0.03 step and trapezoid, ≤ 0.1 sine (aim 0.05)",
+                    "value": max(d["rtf"] / d["threshold"] for d in per.values()),
+                    "unit": "× its threshold (worst scenario)", "threshold": 1.0, "met": not miss,
+                    "aim_met": bool(not miss and per.get("sine", {}).get("rtf", 1) <= t["sine_aim"]),
+                    "per_scenario": per, "missed_by": miss})
+    sp = ok(res["cases"].get("speed_compare"))
+    if sp:
+        per, equal = {}, True
+        for name, c in sp.items():
+            best = None
+            for k, v in c.items():
+                if k.startswith("scipy_") and isinstance(v, dict) and "wall" in v:
+                    if best is None or v["wall"]["median"] < best[1]["wall"]["median"]:
+                        best = (k, v)
+            if best is None:
+                continue
+            equal &= bool(best[1].get("equal_or_better_accuracy"))
+            per[name] = {"fastest_scipy": best[0], "speedup_wall": best[1]["time_over_ours"],
+                         "speedup_cpu": best[1].get("cpu_over_ours"), "scipy_rtol": best[1]["rtol"],
+                         "scipy_error_m": best[1]["error_m"], "ours_error_m": c["ours"]["error_m"],
+                         "window_s": c["window_s"]}
+        if per:
+            worst = min(d["speedup_wall"] for d in per.values())
+            out.append({"id": "vs_scipy_casadi", "target": "≥ 10× faster end to end than scipy's best stiff solver "
+                                                           "given the same compiled CasADi RHS and exact Jacobian, "
+                                                           "equal or better accuracy",
+                        "value": worst, "unit": "× (worst scenario)", "threshold": TARGETS["scipy_casadi"]["threshold"],
+                        "met": bool(worst >= TARGETS["scipy_casadi"]["threshold"] and equal), "per_scenario": per,
+                        "equal_accuracy": equal})
+    cl = res["cases"].get("cli_cold")
+    if cl and "wall" in cl:
+        w = cl["wall"]["median"]
+        out.append({"id": "cli_cold", "target": "ehsa simulate of the 1-s step, process start to files written ≤ 1.5 s",
+                    "value": w, "unit": "s", "threshold": TARGETS["cli_s"]["threshold"],
+                    "met": bool(w <= TARGETS["cli_s"]["threshold"]), "phases_s": cl.get("phases_s")})
+    cp = res["cases"].get("campaign")
+    if cp and "wall_s" in cp:
+        w = cp["wall_s"]
+        out.append({"id": "campaign", "target": "thesis nonlinear frequency campaign (ehsa sweep, 11 cases × 40 "
+                                                "frequencies) ≤ 60 s on this 2-core machine",
+                    "value": w, "unit": "s", "threshold": TARGETS["campaign_s"]["threshold"],
+                    "met": bool(w <= TARGETS["campaign_s"]["threshold"] and cp.get("returncode") == 0),
+                    "criterion": cp.get("steady_state_criterion")})
+    # issue 5 (kept) ---------------------------------------------------------------------------
 
     cmp = ok(res["cases"].get("methods"))
     # 1. ours vs scipy BDF at equal or better accuracy
@@ -196,6 +258,14 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     step("fixed_step", lambda: {n: C.fixed_step_comparison(n, cfg["fix_window"], cfg["fix_rounds"],
                                                            trace=cfg["fix_trace"], log=_log)
                                 for n in C.scenarios()})
+    from . import speed as SP
+    step("speed_compare", lambda: {n: SP.casadi_rhs_comparison(n, w, cfg["speed_rounds"], log=_log)
+                                   for n, w in cfg["speed_windows"].items()})
+    step("work_precision", lambda: {n: SP.work_precision(n, w, cfg["wp_tols"], log=_log)
+                                    for n, w in cfg["wp_scenarios"]})
+    step("cli_cold", lambda: SP.cli_cold(cfg["cli_rounds"]))
+    if cfg["campaign"]:
+        step("campaign", lambda: SP.campaign(log=_log))
     step("linearisation", lambda: C.linearisation_bode(cfg["lin_rounds"]))
     step("frequency_campaign", lambda: C.frequency_campaign(cfg["freq_idx"], cfg["freq_cases"], log=_log,
                                                                    pool_check=cfg["freq_pool_check"]))
@@ -219,8 +289,15 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
         res["targets"] = evaluate_targets(res)
         res["loadavg_end"] = _loadavg()
         res["total_wall_s"] = time.perf_counter() - t_start
+    wp = res["cases"].get("work_precision")
+    if isinstance(wp, dict) and "failed" not in wp:
+        from .speed import plot_work_precision
+        res["work_precision_plot"] = plot_work_precision(wp, out_dir / "work_precision.png")
     atomic_write_json(out_dir / "results.json", _json_safe(res))
     write_markdown(res, out_dir / "results.md")
+    if out_dir.resolve() == HERE.resolve():
+        from .report import update_readme
+        update_readme(res, HERE.parent / "README.md")
     return res
 
 

@@ -1,0 +1,402 @@
+"""Issue-14 measurements: simulate() against scipy's stiff solvers given the *same* CasADi model.
+
+What each comparison gives each solver
+---------------------------------------
+* **ours** — ``analysis.simulate()`` with its defaults unless a tolerance is stated: the compiled
+  (CasADi ``jit``, cached on disk) IDAS integrator of the index-1 DAE, exact sparse Jacobian by
+  automatic differentiation; timed end to end *in a warm process* (equilibrium, chunked integration,
+  the rod position read from the result), i.e. the public API as a user calls it a second time.
+* **scipy (CasADi RHS)** — ``scipy.integrate.solve_ivp`` (BDF, LSODA, Radau) on the same DAE reduced
+  to an ODE, evaluated through CasADi's buffer interface (no per-call argument conversion): the algebraic inlet flows z are solved inside the right-hand side by a CasADi Newton
+  rootfinder on the model's own algebraic equations, the ODE part and the rootfinder's residual
+  compiled by the same code generator (``jit``) as ours; the exact Jacobian dẋ/dx of the reduced
+  ODE (through the rootfinder, implicit-function theorem) by CasADi AD, passed as ``jac=``.  Its
+  start-up (building and compiling the functions) is excluded; the equilibrium start is given.
+* Each solver's tolerances are stated; atol = rtol/10 on the same O(1)-scaled states.  The error is
+  the largest |x − x_ref| of the rod position on the 0.1-ms output grid against IDAS at
+  rtol = atol = 1e-10 (its own error estimated against 1e-12).
+
+The pure-Python twin (bench/numpy_model.py, finite-difference Jacobian) stays in the ``methods`` case
+of bench/cases.py as the second comparison.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from analysis import simulation as S
+
+from . import cases as C
+from .timing import Series, interleave, timed
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+WP_TOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)          # work–precision ladder (rtol; atol = rtol/10)
+SCIPY_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
+WINDOWS = {"step": 1.0, "trapezoid": 1.0, "sine": 0.2}    # comparison windows [s]
+DT = 1e-4
+
+
+class CasadiOde:
+    """The EHSA DAE as an ODE for scipy: ẋ = f(x, z(x)) with z from a CasADi Newton solve, and ∂ẋ/∂x.
+
+    Parameters
+    ----------
+    setup : bench.cases.Setup
+        Model, parameters and equilibrium of the scenario.
+    compiled : bool
+        JIT-compile the SX parts (ODE right-hand side, algebraic residual) as ``simulate`` does.
+    """
+
+    def __init__(self, setup, compiled=True):
+        from analysis import compiled as CC
+        m = setup.model
+        nx, nz, npar, nu = m.x.numel(), m.z.numel(), m.p.numel(), m.u.numel()
+        jit = {}
+        cc = CC.compiler() if (compiled and CC.compile_enabled()) else None
+        if cc:
+            jit = {"jit": True, "compiler": "shell", "jit_options": {"compiler": cc, "flags": list(CC.COMPILE_FLAGS),
+                                                                     "verbose": False}}
+        self.compiled = bool(cc)
+        x, z, t = ca.SX.sym("x", nx), ca.SX.sym("z", nz), ca.SX.sym("t")
+        pu = ca.SX.sym("pu", npar + nu)
+        sub = lambda e: ca.substitute([e], [m.x, m.z, m.p, m.u, m.t], [x, z, pu[:npar], pu[npar:], t])[0]
+        ode, alg = sub(m.ode), sub(m.alg)
+        with CC._scratch_dir():
+            g = ca.Function("ehsa_alg", [z, ca.vertcat(x, pu, t)], [alg], jit)
+            fode = ca.Function("ehsa_ode", [x, z, pu, t], [ode], jit)
+            rf = ca.rootfinder("ehsa_z", "newton", g, {"abstol": 1e-14, "max_iter": 50, "error_on_fail": True})
+            X, T, PU = ca.MX.sym("x", nx), ca.MX.sym("t"), ca.MX.sym("pu", npar + nu)
+            Zg = ca.MX.sym("zg", nz)
+            Z = rf(Zg, ca.vertcat(X, PU, T))
+            Xd = fode(X, Z, PU, T)
+            self.f = ca.Function("ehsa_ode_rhs", [T, X, PU, Zg], [Xd, Z])
+            self.J = ca.Function("ehsa_ode_jac", [T, X, PU, Zg], [ca.jacobian(Xd, X)])
+        self.setup = setup
+        self.npar = npar
+        self.n_rhs = 0
+        self.n_jac = 0
+
+    def problem(self, t_end):
+        """(rhs, jac) callables of (t, y) for solve_ivp, with the scenario's set-point segments.
+
+        Both evaluate through CasADi's buffer interface (inputs and outputs bound to numpy memory once):
+        a plain Python call of a CasADi Function converts its ≈ 100 arguments each time (≈ 100 µs here),
+        the buffered call costs ≈ 10 µs, so scipy gets the model at the cost of the compiled code.
+        """
+        st = self.setup
+        segs = st.signal.segments(t_end)
+        starts = np.array([s.t_start for s in segs])
+        Useg = st.inputs(starts, 0.0)                  # inputs of each segment (at its start)
+        PU = [np.concatenate([st.pvec, Useg[:, k]]) for k in range(len(segs))]
+        nx = len(st.x0)
+        t_a, y_a = np.zeros(1), np.zeros(nx)
+        pu_a = PU[0].copy()
+        zg = np.asarray(st.z0, dtype=float).copy()   # warm start of the Newton solve: the last z
+        xd, z_out = np.zeros(nx), np.zeros(zg.size)
+        jm = np.zeros((nx, nx))                       # CasADi writes column-major: jm holds J transposed
+        bf, ef = self.f.buffer()
+        bj, ej = self.J.buffer()
+        # the buffers own the evaluation memory: keep them (and the bound arrays) alive with the callables
+        self._keep = (bf, bj, t_a, y_a, pu_a, zg, xd, z_out, jm)
+        for buf in (bf, bj):
+            for i, arr in enumerate((t_a, y_a, pu_a, zg)):
+                buf.set_arg(i, memoryview(arr))
+        bf.set_res(0, memoryview(xd))
+        bf.set_res(1, memoryview(z_out))
+        sp = self.J.sparsity_out(0)
+        dense = sp.is_dense()
+        jnz = np.zeros(sp.nnz())
+        bj.set_res(0, memoryview(jm if dense else jnz))
+        self._keep += (jnz,)
+        rows, cols = (None, None) if dense else (np.array(sp.row()), np.array(sp.get_col()))
+        one = len(segs) == 1
+
+        def set_inputs(t, y):
+            t_a[0] = t
+            y_a[:] = y
+            if not one:
+                k = max(0, int(np.searchsorted(starts, t, side="right")) - 1)
+                pu_a[:] = PU[k]
+
+        def rhs(t, y):
+            self.n_rhs += 1
+            set_inputs(t, y)
+            ef()
+            zg[:] = z_out
+            return xd.copy()
+
+        def jac(t, y):
+            self.n_jac += 1
+            set_inputs(t, y)
+            ej()
+            if dense:
+                return jm.T.copy()
+            out = np.zeros((nx, nx))
+            out[rows, cols] = jnz
+            return out
+
+        self.n_rhs = self.n_jac = 0
+        return rhs, jac
+
+
+def _scipy_run(ode: CasadiOde, method, t_end, rtol, atol):
+    from scipy.integrate import solve_ivp
+    t = C._grid(t_end, DT)
+
+    def run():
+        rhs, jac = ode.problem(t_end)
+        kw = {"jac": jac} if method in ("BDF", "Radau", "LSODA") else {}
+        sol = solve_ivp(rhs, (0.0, t_end), ode.setup.x0, method=method, t_eval=t, rtol=rtol, atol=atol,
+                        first_step=C.FIRST_STEP, **kw)
+        if sol.status != 0:
+            raise RuntimeError(f"solve_ivp {method} failed: {sol.message}")
+        return sol, {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "rhs_calls": ode.n_rhs,
+                     "jac_calls": ode.n_jac}
+    return run
+
+
+def _ours_run(sig, t_end, rtol=None, atol=None):
+    kw = {} if rtol is None else {"rtol": rtol, "atol": atol}
+
+    def run():
+        r = S.simulate(sig, t_end=t_end, **kw)
+        return r["x"], r.stats
+    return run
+
+
+def casadi_rhs_comparison(name, t_end=None, rounds=3, methods=("BDF", "LSODA", "Radau"), log=None) -> dict:
+    """Ours (simulate defaults) vs scipy with the same compiled CasADi model and exact Jacobian.
+
+    scipy's rtol is tightened along ``SCIPY_LADDER`` until its error ≤ ours; that run and ours are then
+    timed interleaved over ``rounds``.
+    """
+    log = log or (lambda *a: None)
+    t_end = WINDOWS[name] if t_end is None else t_end
+    sig = C.scenarios()[name]
+    setup = C.Setup(sig)
+    ref = C.reference(setup, t_end, DT)
+    ode = CasadiOde(setup)
+    ours = _ours_run(sig, t_end)
+    ours()
+    s = timed(ours)
+    err_ours = C._err(s.value[0], ref["x"])
+    series = {"ours": Series("ours")}
+    series["ours"].add(s)
+    out = {"scenario": name, "window_s": t_end, "dt_out_s": DT, "reference": C._public(ref),
+           "ours": {"api": "analysis.simulate() defaults, warm process, equilibrium included, reads res['x']",
+                    "rhs": "compiled CasADi DAE (jit), exact sparse AD Jacobian, IDAS",
+                    "rtol": S.DEFAULT_RTOL, "atol": S.DEFAULT_ATOL, "error_m": err_ours,
+                    "startup_included": "equilibrium yes; integrator build no (cached)"}}
+    runners = {"ours": ours}
+    for meth in methods:
+        key = "scipy_" + meth.lower() + "_casadi"
+        tried, chosen = [], None
+        for rt in SCIPY_LADDER:
+            run = _scipy_run(ode, meth, t_end, rt, rt / 10)
+            try:
+                sm = timed(run)
+            except RuntimeError as exc:
+                tried.append({"rtol": rt, "failed": str(exc)[:200]})
+                continue
+            e = C._err(sm.value[0].y[setup.ix] * setup.xscale, ref["x"])
+            tried.append({"rtol": rt, "atol": rt / 10, "error_m": e, "wall_s": sm.wall})
+            log(f"    {name} {meth} (CasADi RHS) rtol {rt:g}: error {e:.3g} m (ours {err_ours:.3g} m), "
+                f"{sm.wall:.2f} s")
+            chosen = (rt, run, sm, e)
+            if e <= err_ours:
+                break
+        if chosen is None:
+            out[key] = {"failed": tried}
+            continue
+        rt, run, sm, e = chosen
+        out[key] = {"api": f"scipy.integrate.solve_ivp(method='{meth}')", "rtol": rt, "atol": rt / 10,
+                    "error_m": e, "equal_or_better_accuracy": bool(e <= err_ours), "tuning": tried,
+                    "rhs": ("CasADi: the model's ODE part and algebraic residual JIT-compiled, z by a CasADi "
+                            "Newton rootfinder in every call" if ode.compiled else "CasADi SX (no compiler)"),
+                    "jacobian": "exact, CasADi AD through the rootfinder (jac=)" if meth != "RK45" else "none",
+                    "startup_included": "no (functions built before timing; equilibrium given)"}
+        runners[key] = run
+        series[key] = Series(key)
+        series[key].add(sm)
+    series = interleave(runners, max(0, rounds - 1), series)
+    for k, ser in series.items():
+        st = ser.stats()
+        out[k]["wall"] = st
+        out[k]["rtf"] = st["median"] / t_end
+        last = ser.last
+        if k == "ours":
+            out[k].update({"integrator_steps": last[1]["nsteps"], "residual_evals": last[1]["nfevals"]})
+        else:
+            out[k].update(last[1])
+            out[k]["time_over_ours"] = st["median"] / out["ours"]["wall"]["median"]
+            out[k]["cpu_over_ours"] = (st.get("cpu_median") or 0) / max(out["ours"]["wall"].get("cpu_median")
+                                                                       or 1e-300, 1e-300)
+    return out
+
+
+def work_precision(name, t_end=None, tols=WP_TOLS, methods=("BDF", "LSODA"), rounds=2, log=None,
+                   scipy_max_s=60.0) -> dict:
+    """Wall time against rod error for each solver over ``tols`` (rtol; atol = rtol/10).
+
+    A scipy tolerance whose single run exceeds ``scipy_max_s`` ends that method's ladder (recorded).
+    """
+    log = log or (lambda *a: None)
+    t_end = WINDOWS[name] if t_end is None else t_end
+    sig = C.scenarios()[name]
+    setup = C.Setup(sig)
+    ref = C.reference(setup, t_end, DT)
+    ode = CasadiOde(setup)
+    curves = {"ours (simulate, IDAS)": [], **{f"scipy {m} (CasADi RHS + exact Jacobian)": [] for m in methods}}
+    for rt in tols:
+        run = _ours_run(sig, t_end, rt, rt / 10)
+        run()
+        ser = interleave({"o": run}, rounds)["o"]
+        curves["ours (simulate, IDAS)"].append({"rtol": rt, "atol": rt / 10, "error_m": C._err(ser.last[0], ref["x"]),
+                                               "wall": ser.stats(), "steps": ser.last[1]["nsteps"]})
+    for m in methods:
+        key = f"scipy {m} (CasADi RHS + exact Jacobian)"
+        for rt in tols:
+            run = _scipy_run(ode, m, t_end, rt, rt / 10)
+            try:
+                s = timed(run)
+            except RuntimeError as exc:
+                curves[key].append({"rtol": rt, "failed": str(exc)[:200]})
+                continue
+            e = C._err(s.value[0].y[setup.ix] * setup.xscale, ref["x"])
+            curves[key].append({"rtol": rt, "atol": rt / 10, "error_m": e,
+                                "wall": {"median": s.wall, "min": s.wall, "max": s.wall, "cpu_median": s.cpu,
+                                         "n": 1}, "nfev": s.value[1]["nfev"]})
+            log(f"    work–precision {name} {m} rtol {rt:g}: {e:.3g} m, {s.wall:.2f} s")
+            if s.wall > scipy_max_s:
+                curves[key].append({"rtol": None, "stopped": f"ladder stopped: {s.wall:.0f} s > {scipy_max_s:g} s"})
+                break
+    return {"scenario": name, "window_s": t_end, "reference": C._public(ref), "curves": curves,
+            "note": "one warm process; ours timed over rounds (median), scipy once per tolerance"}
+
+
+def plot_work_precision(wp: dict, path) -> str | None:
+    """Wall time against rod error, one panel per scenario, one curve per solver (log–log)."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover
+        return None
+    from analysis.io import atomic_savefig
+    names = [k for k, v in wp.items() if isinstance(v, dict) and "curves" in v]
+    if not names:
+        return None
+    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 4.4), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        d = wp[name]
+        for label, pts in d["curves"].items():
+            pts = [p for p in pts if "error_m" in p]
+            if not pts:
+                continue
+            e = [max(p["error_m"], 1e-14) for p in pts]
+            w = [p["wall"]["median"] for p in pts]
+            ax.loglog(e, w, "o-", label=label)
+            for p, xe, yw in zip(pts, e, w):
+                ax.annotate(f"{p['rtol']:g}", (xe, yw), fontsize=6, textcoords="offset points", xytext=(3, 3))
+        ax.axvline(1e-7, color="grey", ls=":", lw=1)
+        ax.set_title(f"{name}, {d['window_s']:g} s window")
+        ax.set_xlabel("max rod-position error vs 1e-10 reference [m]")
+        ax.set_ylabel("wall time [s]")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("Work–precision (labels: rtol; atol = rtol/10; dotted: the 0.1 µm accuracy bound)", fontsize=9)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
+_COLD_PROBE = r"""
+import time; T0 = time.perf_counter()
+import sys
+from analysis.signals import Step
+from analysis.simulation import simulate
+T1 = time.perf_counter()
+res = simulate(Step(1.5e-3), t_end=1.0); x = res["x"]
+T2 = time.perf_counter()
+res.to_csv(sys.argv[1] + "/timeseries.csv")
+T3 = time.perf_counter()
+from analysis.plots import dashboard
+T4 = time.perf_counter()
+dashboard(res, sys.argv[1] + "/dashboard.png")
+T5 = time.perf_counter()
+print(T1 - T0, T2 - T1, T3 - T2, T4 - T3, T5 - T4)
+"""
+
+
+def cli_cold(rounds=3) -> dict:
+    """``ehsa simulate`` (1-s step, defaults) from process start to files written, and its phases.
+
+    The compiled integrator is in the on-disk cache (a first run fills it); each round is a new process.
+    """
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    walls, cpus, phases = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "ehsa", "simulate", "--out", tmp], env=env, capture_output=True,
+                       check=True)
+        for _ in range(rounds):
+            r0 = os.times()
+            t0 = time.perf_counter()
+            p = subprocess.run([sys.executable, "-m", "ehsa", "simulate", "--out", tmp], env=env,
+                               capture_output=True, text=True)
+            walls.append(time.perf_counter() - t0)
+            r1 = os.times()
+            cpus.append((r1.children_user - r0.children_user) + (r1.children_system - r0.children_system))
+            if p.returncode != 0:
+                return {"failed": p.stderr[-500:]}
+            q = subprocess.run([sys.executable, "-c", _COLD_PROBE, tmp], env=env, capture_output=True, text=True)
+            if q.returncode == 0:
+                phases.append([float(v) for v in q.stdout.split()])
+    ph = np.median(np.array(phases), axis=0) if phases else [float("nan")] * 5
+    keys = ("imports (numpy, casadi, analysis)", "simulate() incl. model build, equilibrium, cached integrator load",
+            "CSV of 48 columns × 10 001 rows", "import matplotlib (analysis.plots)", "dashboard PNG (8 panels)")
+    return {"command": "python -m ehsa simulate --out DIR (1-s 1.5 mm step, defaults)",
+            "wall": {"median": float(np.median(walls)), "min": float(min(walls)), "max": float(max(walls)),
+                     "n": len(walls)},
+            "cpu_median_s": float(np.median(cpus)), "threshold_s": 1.5,
+            "phases_s": dict(zip(keys, [float(v) for v in ph])),
+            "note": "each round a fresh process; the compiled integrator reloaded from the on-disk cache"}
+
+
+def campaign(workers=2, points=40, log=None) -> dict:
+    """``ehsa sweep`` with the thesis design (11 cases × ``points`` frequencies), cache off, timed whole."""
+    log = log or (lambda *a: None)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "ehsa", "sweep", "--points", str(points), "--workers", str(workers),
+               "--no-cache", "--out", tmp, "--json"]
+        r0 = os.times()
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        r1 = os.times()
+    cpu = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
+    log(f"    ehsa sweep: {wall:.1f} s wall, {cpu:.1f} s CPU (rc {p.returncode})")
+    out = {"command": " ".join(["ehsa"] + cmd[3:5] + cmd[5:9] + ["--out", "DIR", "--json"]), "wall_s": wall,
+           "cpu_children_s": cpu, "returncode": p.returncode, "threshold_s": 60.0}
+    if p.returncode != 0:
+        out["stderr"] = p.stderr[-800:]
+    try:
+        from analysis import frequency as FR
+        fit = FR.FitSettings()
+        out["steady_state_criterion"] = (
+            f"each frequency f: skip max({fit.skip_periods:g} periods, {fit.min_skip:g} s) from the equilibrium, "
+            f"then fit max({fit.fit_periods} periods, {fit.min_fit:g} s) of whole periods "
+            f"({fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g})")
+        out["cases"] = len(FR.thesis_cases())
+    except ImportError:  # pragma: no cover
+        pass
+    return out
