@@ -119,6 +119,15 @@ def readme_section(res) -> str:
     if met:
         lines.append("Targets: " + "; ".join(met) + ".")
         lines.append("")
+    lines.append("How: `simulate()` runs one time-scaled IDAS integrator per model and tolerance (the output "
+                 "spacing is a parameter, chunks are 500 output points), compiled by CasADi's `jit` with the "
+                 "system C compiler and cached on disk (`~/.cache/ehsa/compiled`, keyed by the serialised DAE, "
+                 "the integrator options, the CasADi version and the compiler flags; `EHSA_CACHE_DIR` moves it, "
+                 "`EHSA_COMPILE=0` or no C compiler gives the interpreted path, with the same results); signals "
+                 "are computed only when asked for; the default tolerances are rtol 1e-4 / atol 1e-5 (rod and "
+                 "load velocities 10× tighter), which keep the rod within 0.1 µm of a 1e-10 reference on the "
+                 "three thesis scenarios (a test).")
+    lines.append("")
     miss = [t for t in res.get("targets", []) if not t["met"]]
     if miss:
         lines.append("Missed targets, by how much, and where the time goes: `bench/results.md`, section "
@@ -210,7 +219,69 @@ def speed_section(res) -> list:
               f"`{cp['command']}`: {_s(cp['wall_s'])} wall, {_s(cp['cpu_children_s'])} CPU in the workers "
               f"(return code {cp['returncode']}; threshold {cp['threshold_s']:g} s). Steady-state criterion: "
               f"{cp.get('steady_state_criterion', '–')}.", ""]
+    L += _misses(res)
     return L
+
+
+def _misses(res) -> list:
+    """For each missed issue-14 target: by how much, and where the remaining time goes (data of this run)."""
+    c = res["cases"]
+    tg = {t["id"]: t for t in res.get("targets", [])}
+    out = []
+    t = tg.get("rtf14")
+    if t and not t["met"]:
+        for name, ratio in t["missed_by"].items():
+            v = c["scenarios"][name]
+            b = v.get("breakdown", {})
+            cpu = v["wall"].get("cpu_median") or v["wall"]["median"]
+            line = (f"- **{name}: real-time factor {v['rtf']:.2g} (CPU {cpu:.2g}) against ≤ {t['per_scenario'][name]['threshold']:g}, "
+                    f"{ratio:.1f}× over.** {v['integrator_steps']} IDAS steps in the 1-s run, "
+                    f"{cpu / max(v['integrator_steps'], 1) * 1e6:.1f} µs of CPU a step (compiled residual and "
+                    f"Jacobian, IDAS's own BDF bookkeeping and sparse LU)")
+            if b:
+                line += (f"; of the instrumented run's {_s(b['total_s'])}, IDAS takes {_s(b['integrator_s'])} "
+                         f"({100 * b['integrator_s'] / b['total_s']:.0f} %), the equilibrium {_s(b['equilibrium_s'])}")
+            out.append(line + ".")
+        rg = c.get("ringing", {})
+        if "frequency_hz" in rg:
+            out.append(f"  The step count is physics at this accuracy: after each crossing of the cage clearance "
+                       f"(and each reversal) the rod rings on the oil columns at ≈ {rg['frequency_hz'] / 1e3:.1f} kHz, "
+                       f"its position oscillating by ±{rg['x_amplitude_first_third'] * 1e6:.2g} µm in the first ms "
+                       f"and ±{rg['x_amplitude_last_third'] * 1e6:.2g} µm in the third (velocity ±"
+                       f"{rg['v_amplitude_first_third']:.2g} → ±{rg['v_amplitude_last_third']:.2g} m/s; "
+                       f"`bench.speed.ringing`). Resolving it to the 0.1 µm bound takes ≈ 20 steps a period for "
+                       f"about 2 ms after each of the ≈ 200 events a second; a looser tolerance misses the bound "
+                       f"(see the work–precision table), a wider contact smoothing changes the answer (w_cage ×100: "
+                       f"14 µm, not allowed), and neither the per-state tolerances nor the BDF order help (measured: "
+                       f"no single state's atol ×100 changes the steps by more than 7 %; max_order 2 or 3 takes more "
+                       f"steps). What would: damping in the collar–seat contact (a model change, "
+                       f"ehsa_sym/actuator.py, not done here), or accepting a looser rod bound for this scenario.")
+        sd = c.get("step_density", {})
+        if sd.get("fraction_on_stop") is not None:
+            out.append(f"  Step density (IDAS restarted every {sd['window_s'] * 1e3:g} ms): jet pipe on its stop "
+                       f"{100 * sd['fraction_on_stop']:.0f} % of the time, median "
+                       f"{_g(sd.get('steps_per_window_on_stop_median'))} steps a window there, "
+                       f"{_g(sd.get('steps_per_window_off_stop_median'))} off it, worst window {sd['steps_per_window_max']}.")
+    t = tg.get("cli_cold")
+    if t and not t["met"]:
+        ph = t.get("phases_s") or {}
+        out.append(f"- **`ehsa simulate`: {_s(t['value'])} against ≤ 1.5 s.** Phases: "
+                   + "; ".join(f"{k} {_s(v)}" for k, v in ph.items())
+                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text) and "
+                     "the matplotlib dashboard (import and rendering, analysis/plots.py and ehsa/cli/simulate.py, "
+                     "not changed here) take most of it.")
+    t = tg.get("campaign")
+    if t and not t["met"]:
+        cp = c.get("campaign", {})
+        n = 40 * (cp.get("cases") or 11)
+        out.append(f"- **Frequency campaign: {_s(t['value'])} against ≤ 60 s** ({_s(cp.get('cpu_children_s'))} CPU "
+                   f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test). Every test starts from "
+                   f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: not loosened) through a "
+                   f"transient of at least 50 ms; the high frequencies pay the ringing of the sine scenario above, the "
+                   f"low ones their length (8 s simulated at 1 Hz).")
+    if out:
+        out = ["### Missed targets: by how much, and where the time goes", ""] + out + [""]
+    return out
 
 
 def where_time_goes(res) -> list:

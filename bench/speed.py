@@ -400,3 +400,37 @@ def campaign(workers=2, points=40, log=None) -> dict:
     except ImportError:  # pragma: no cover
         pass
     return out
+
+
+def ringing(name="sine", t_end=0.106, dt=1e-6, window=3e-3) -> dict:
+    """Diagnosis of the sine's step count: the rod's ringing after each collar–seat contact.
+
+    One tight run (rtol = atol = 1e-8) with a 1 µs output grid; after the last crossing of the cage
+    clearance (x = +c_cage, rising) the rod velocity and position over ``window`` are detrended (cubic
+    fit) and the oscillation left measured: frequency from the zero crossings of the detrended velocity,
+    amplitudes in the first and last third of the window.
+    """
+    sig = C.scenarios()[name]
+    r = S.simulate(sig, t_end=t_end, dt_out=dt, rtol=1e-8, atol=1e-8)
+    P = r.params
+    x, v, t = r["x"], r["v"], r.t
+    c = P["c_cage"]
+    up = np.where((x[:-1] < c) & (x[1:] >= c))[0]
+    if up.size == 0:
+        return {"status": "no clearance crossing in the run"}
+    k0 = int(up[-1])
+    k1 = min(len(t), k0 + int(round(window / dt)))
+    tw = t[k0:k1] - t[k0]
+    out = {"scenario": name, "crossing_t_s": float(t[k0]), "window_s": float(tw[-1])}
+    for key, y in (("v", v[k0:k1]), ("x", x[k0:k1])):
+        res = y - np.polyval(np.polyfit(tw, y, 3), tw)
+        n3 = len(res) // 3
+        out[f"{key}_amplitude_first_third"] = float(0.5 * np.ptp(res[:n3]))
+        out[f"{key}_amplitude_last_third"] = float(0.5 * np.ptp(res[-n3:]))
+        if key == "v":
+            zc = np.where(np.diff(np.sign(res)) != 0)[0]
+            out["frequency_hz"] = float((len(zc) - 1) / 2 / (tw[zc[-1]] - tw[zc[0]])) if len(zc) > 2 else None
+    out["note"] = ("an oscillation of the rod on the oil columns excited by the seat contact (a 100 N preload "
+                   "taken up over ≈ 1 µm) and by each reversal; IDAS must resolve it (≈ 20 steps a period at "
+                   "rtol 1e-4) wherever its position amplitude exceeds the 0.1 µm accuracy bound")
+    return out
