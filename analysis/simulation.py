@@ -8,9 +8,16 @@ Façade::
 
 Runs start from a consistent equilibrium (rod at the initial set point,
 chamber pressures at the null balance), found by a Newton rootfinder on the
-full DAE (``equilibrium``).  The horizon is integrated in chunks by one
-integrator whose DAE has a time offset parameter, so a failure reports the
-time reached and the last good state, and partial results are never returned.
+full DAE (``equilibrium``).  The horizon is integrated in chunks (500 output
+points each by default) by one integrator whose DAE is time-scaled (the output
+spacing and a time offset are parameters), so a failure reports the time reached
+and the last good state, and partial results are never returned.
+
+Speed (issue 14): the integrator is built once per model and tolerance and
+reused for every output spacing, chunk and run; it is compiled to machine code
+by CasADi's ``jit`` and cached on disk (``analysis.compiled``; ``EHSA_COMPILE=0``
+or a machine without a C compiler runs the same integrator interpreted).  The
+named output signals are evaluated only when asked for (``SimulationResult``).
 """
 from __future__ import annotations
 
