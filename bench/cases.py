@@ -262,18 +262,14 @@ def instrument_simulate():
                     pass
 
         def run(self, *a):
+            # the buffered call's statistics carry no per-call function timings: only the wall time here
             t0 = time.perf_counter()
             try:
                 return self.F.run(*a)
             finally:
                 acc["integrator_s"] += time.perf_counter() - t0
                 acc["integrator_calls"] += 1
-                try:
-                    st = self.F.stats()
-                    for k in ("t_wall_daeF", "t_wall_jacF", "n_call_daeF", "n_call_jacF"):
-                        acc[k] += st.get(k, 0)
-                except RuntimeError:
-                    pass
+                acc["buffered_calls"] = acc.get("buffered_calls", 0) + 1
 
         def stats(self):
             return self.F.stats()
@@ -351,6 +347,9 @@ def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> 
             S.simulate(sig, t_end=1.0)
             tot = time.perf_counter() - t0
         acc["total_s"] = tot
+        if acc.get("buffered_calls"):
+            for k in ("t_wall_daeF", "t_wall_jacF", "n_call_daeF", "n_call_jacF"):
+                acc[k] = None
         acc["other_s"] = tot - acc["equilibrium_s"] - acc["integrator_s"] - acc["signals_s"]
         acc["other_note"] = "input grid, chunk bookkeeping, finiteness checks (signals: none requested here)"
         entry["breakdown"] = acc

@@ -3,6 +3,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+try:
+    from analysis.simulation import DEFAULT_ATOL as _A, DEFAULT_RTOL as _R
+    S_DEFAULTS = (_R, _A)
+except ImportError:  # pragma: no cover
+    S_DEFAULTS = (float('nan'), float('nan'))
+
 
 def _s(v):
     """A duration [s] with a readable unit."""
@@ -115,10 +121,13 @@ def readme_section(res) -> str:
     if extra:
         lines.append(_table(["task", "time"], extra))
         lines.append("")
-    met = [f"{'✔' if t['met'] else '✘'} {t['target']}" for t in res.get("targets", [])]
-    if met:
-        lines.append("Targets: " + "; ".join(met) + ".")
-        lines.append("")
+    new_ids = ("rtf14", "vs_scipy_casadi", "cli_cold", "campaign")
+    for label, sel in (("Targets (issue 14)", lambda t: t["id"] in new_ids),
+                       ("Earlier targets (issue 5)", lambda t: t["id"] not in new_ids)):
+        met = [f"{'✔' if t['met'] else '✘'} {t['target']}" for t in res.get("targets", []) if sel(t)]
+        if met:
+            lines.append(f"{label}: " + "; ".join(met) + ".")
+            lines.append("")
     lines.append("How: `simulate()` runs one time-scaled IDAS integrator per model and tolerance (the output "
                  "spacing is a parameter, chunks are 500 output points), compiled by CasADi's `jit` with the "
                  "system C compiler and cached on disk (`~/.cache/ehsa/compiled`, keyed by the serialised DAE, "
@@ -128,7 +137,7 @@ def readme_section(res) -> str:
                  "load velocities 10× tighter), which keep the rod within 0.1 µm of a 1e-10 reference on the "
                  "three thesis scenarios (a test).")
     lines.append("")
-    miss = [t for t in res.get("targets", []) if not t["met"]]
+    miss = [t for t in res.get("targets", []) if not t["met"] and t["id"] in new_ids]
     if miss:
         lines.append("Missed targets, by how much, and where the time goes: `bench/results.md`, section "
                      "*Issue 14*.")
@@ -298,8 +307,9 @@ def where_time_goes(res) -> list:
             f"**{name}, simulate() defaults ({v.get('dt_out_s', 0) * 1e6:.0f} µs output grid):** {_s(tot)} in the instrumented run — "
             f"equilibrium {_s(b['equilibrium_s'])} ({100 * b['equilibrium_s'] / tot:.0f} %), IDAS "
             f"{_s(b['integrator_s'])} in {b['integrator_calls']} chunk calls ({100 * b['integrator_s'] / tot:.0f} %; "
-            f"of which residual evaluations {_s(b['t_wall_daeF'])} for {b['n_call_daeF']} calls and Jacobians "
-            f"{_s(b['t_wall_jacF'])}), output signals {_s(b['signals_s'])} "
+            + (f"of which residual evaluations {_s(b['t_wall_daeF'])} for {b['n_call_daeF']} calls and Jacobians "
+               f"{_s(b['t_wall_jacF'])}" if b.get("n_call_daeF") else "through the buffered interface")
+            + f"), output signals {_s(b['signals_s'])} "
             f"({100 * b['signals_s'] / tot:.0f} %; computed on demand, none requested here), the rest "
             f"(input grid, bookkeeping, checks) {_s(b['other_s'])} "
             f"({100 * b['other_s'] / tot:.0f} %). With a 1 ms output grid the same run takes "
@@ -428,7 +438,8 @@ def render(res) -> str:
     # scenarios
     sc = c.get("scenarios", {})
     if sc and "failed" not in sc:
-        L += ["## The three 1-s thesis scenarios (`simulate()` defaults: rtol 1e-6, atol 1e-7, 0.1 ms output grid)", ""]
+        L += [f"## The three 1-s thesis scenarios (`simulate()` defaults: rtol {S_DEFAULTS[0]:g}, atol {S_DEFAULTS[1]:g}, "
+              "0.1 ms output grid)", ""]
         rows = []
         for name, v in sc.items():
             rows.append([name, _rng(v["wall"]), _s(v["wall"].get("cpu_median")), f"{v['rtf']:.3g}",
@@ -445,7 +456,7 @@ def render(res) -> str:
                          _s(b["t_wall_jacF"]), _s(b["signals_s"]), _s(b["other_s"])])
         L += ["Phases of one instrumented run:", "",
               _table(["scenario", "total", "equilibrium", "IDAS calls", "…residuals", "…Jacobians",
-                      "signals on every output point", "conversion / checks"], rows), ""]
+                      "signals (on demand: none read)", "rest: inputs, bookkeeping, checks"], rows), ""]
 
     # methods
     mt = c.get("methods", {})

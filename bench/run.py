@@ -30,7 +30,7 @@ MODES = {
         build_rounds=5, scenario_rounds=5, scenario_one_chunk=True, scenario_trace=True, scenario_reference=True,
         sweep_rtols=(1e-4, 1e-5, 1e-6, 1e-7, 1e-8), sweep_rounds=3, sweep_t_end=1.0,
         smoothing_t_end=0.2, jit=True,
-        cmp_windows={"step": 1.0, "trapezoid": 1.0, "sine": 0.2}, cmp_rounds=3,
+        cmp_windows={"step": 1.0, "trapezoid": 1.0, "sine": 0.2}, cmp_rounds=2,
         fix_window=0.02, fix_rounds=2, fix_trace=True,
         lin_rounds=20,
         freq_idx=tuple(range(0, 40, 4)) + (39,), freq_cases=((5.0, 20.0), (2.0, -40.0), (8.0, 130.0), (8.0, 20.0)),
