@@ -532,8 +532,8 @@ class SimulationResult:
 
     Index with a signal name (``res["x"]``); ``res.signals`` is a read-only mapping of every named
     signal, each computed on first access (a state is read as is, any other is evaluated over the
-    output points when first asked for; ``items()``/``values()``/``to_csv`` evaluate all in one pass): a caller that reads only the rod position pays for no
-    output evaluation.
+    output points when first asked for; ``items()``, ``values()`` and ``to_csv`` evaluate all in one
+    pass): a caller that reads only the rod position pays for no output evaluation.
     """
     t: np.ndarray
     signals: Mapping
@@ -585,7 +585,7 @@ def _dae_digest(model: EHSAModel) -> str:
 # rod by no more than the position's own tolerance (atol·x_scale = 10 nm at the default).  Without it a rod
 # held by stiction creeps: SCAS-off recentring on opposed springs ended 7 µm off a 1e-10 reference (0.02 µm
 # with it), for ≈ 5 % more steps on the sine.  Every other state keeps the scalar atol: loosening any one of
-# them 100× changed the sine's step count by under 7 % (bench/results.md).
+# them 100× changed the 0.2-s sine's step count by under 7 % (measured for issue 14).
 STATE_ATOL_FACTOR = {"v": 0.1, "v_load": 0.1}
 
 
@@ -747,8 +747,6 @@ def _direct_signals(model: EHSAModel) -> dict:
             if hits:
                 out[name] = (kind, hits[0])
                 break
-        if name in out:
-            continue
     return out
 
 

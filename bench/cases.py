@@ -503,8 +503,10 @@ def jit_sensitivity(name="sine", t_end=0.2, rounds=3) -> dict:
     for k, o in variants.items():
         t0 = time.perf_counter()
         try:
-            F = ca.integrator(f"bench_{k}", "idas", m.dae(), 0.0, grid, o)
-            F(x0=setup.x0, z0=setup.z0, p=setup.pvec, u=U)          # first call compiles (JIT)
+            from analysis.compiled import _scratch_dir
+            with _scratch_dir():                                     # the compiler's files out of the cwd
+                F = ca.integrator(f"bench_{k}", "idas", m.dae(), 0.0, grid, o)
+                F(x0=setup.x0, z0=setup.z0, p=setup.pvec, u=U)      # first call compiles (JIT)
         except Exception as exc:  # noqa: BLE001 - no compiler: record
             return {"status": f"JIT not available: {type(exc).__name__}: {str(exc)[:200]}"}
         builds[k] = time.perf_counter() - t0

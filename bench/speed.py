@@ -7,9 +7,10 @@ What each comparison gives each solver
   automatic differentiation; timed end to end *in a warm process* (equilibrium, chunked integration,
   the rod position read from the result), i.e. the public API as a user calls it a second time.
 * **scipy (CasADi RHS)** — ``scipy.integrate.solve_ivp`` (BDF, LSODA, Radau) on the same DAE reduced
-  to an ODE, evaluated through CasADi's buffer interface (no per-call argument conversion): the algebraic inlet flows z are solved inside the right-hand side by a CasADi Newton
-  rootfinder on the model's own algebraic equations, the ODE part and the rootfinder's residual
-  compiled by the same code generator (``jit``) as ours; the exact Jacobian dẋ/dx of the reduced
+  to an ODE, evaluated through CasADi's buffer interface (no per-call argument conversion): the
+  algebraic inlet flows z are solved inside the right-hand side by a CasADi Newton rootfinder on
+  the model's own algebraic equations, the ODE part and the rootfinder's residual compiled by the
+  same code generator (``jit``) as ours; the exact Jacobian dẋ/dx of the reduced
   ODE (through the rootfinder, implicit-function theorem) by CasADi AD, passed as ``jac=``.  Its
   start-up (building and compiling the functions) is excluded; the equilibrium start is given.
 * Each solver's tolerances are stated; atol = rtol/10 on the same O(1)-scaled states.  The error is
