@@ -894,7 +894,9 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         it to 0.1 µm); tighten them for studies that need more.
     chunk : float or None
         Length [s] of the pieces the horizon is integrated in (each one IDAS call; a failure reports
-        the last good chunk).  Default: ``CHUNK_POINTS`` = 500 output points.  A remainder is split
+        the last good chunk).  Default: ``CHUNK_POINTS`` = 500 output points (longer chunks save
+        IDAS restarts, ≈ 25 % of the 1-s step at 2500 points, but let the step grow past 0.05 s, where a
+        rod held by stiction creeps by more than the accuracy bound: measured, not adopted).  A remainder is split
         into a few standard sizes, so a run of any length and spacing reuses the same (compiled,
         cached) integrators.
     initial : (x0, z0) or None

@@ -40,7 +40,7 @@ from .timing import Series, interleave, timed
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 WP_TOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)          # work–precision ladder (rtol; atol = rtol/10)
-SCIPY_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
+SCIPY_LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 WINDOWS = {"step": 1.0, "trapezoid": 1.0, "sine": 0.2}    # comparison windows [s]
 DT = 1e-4
 
