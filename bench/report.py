@@ -219,7 +219,7 @@ def speed_section(res) -> list:
     if "wall" in cl:
         ph = cl.get("phases_s", {})
         L += ["### `ehsa simulate` from process start", "",
-              f"`{cl['command']}`: {_s(cl['wall']['median'])} [{_rng(cl['wall'])}] wall, CPU {_s(cl['cpu_median_s'])} "
+              f"`{cl['command']}`: {_rng(cl['wall'])} wall, CPU {_s(cl['cpu_median_s'])} "
               f"(median of {cl['wall']['n']} fresh processes; threshold {cl['threshold_s']:g} s). Phases of the same "
               "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + ".", ""]
     cp = c.get("campaign", {})
@@ -245,8 +245,9 @@ def _misses(res) -> list:
             cpu = v["wall"].get("cpu_median") or v["wall"]["median"]
             line = (f"- **{name}: real-time factor {v['rtf']:.2g} (CPU {cpu:.2g}) against ≤ {t['per_scenario'][name]['threshold']:g}, "
                     f"{ratio:.1f}× over.** {v['integrator_steps']} IDAS steps in the 1-s run, "
-                    f"{cpu / max(v['integrator_steps'], 1) * 1e6:.1f} µs of CPU a step (compiled residual and "
-                    f"Jacobian, IDAS's own BDF bookkeeping and sparse LU)")
+                    f"{cpu / max(v['integrator_steps'], 1) * 1e6:.1f} µs of CPU a step, everything included (compiled "
+                    f"residual and Jacobian, IDAS's BDF bookkeeping and sparse LU, 20 chunk restarts, the "
+                    f"equilibrium)")
             if b:
                 line += (f"; of the instrumented run's {_s(b['total_s'])}, IDAS takes {_s(b['integrator_s'])} "
                          f"({100 * b['integrator_s'] / b['total_s']:.0f} %), the equilibrium {_s(b['equilibrium_s'])}")
@@ -271,6 +272,18 @@ def _misses(res) -> list:
                        f"{100 * sd['fraction_on_stop']:.0f} % of the time, median "
                        f"{_g(sd.get('steps_per_window_on_stop_median'))} steps a window there, "
                        f"{_g(sd.get('steps_per_window_off_stop_median'))} off it, worst window {sd['steps_per_window_max']}.")
+    t = tg.get("vs_scipy_casadi")
+    if t and not t["met"]:
+        parts = [f"{k} {_x(d['speedup_wall'])} (CPU {_x(d['speedup_cpu'])}) against {d['fastest_scipy']} at rtol "
+                 f"{d['scipy_rtol']:g} ({_e(d['scipy_error_m'])}; ours {_e(d['ours_error_m'])})"
+                 for k, d in t["per_scenario"].items()]
+        out.append(f"- **Against scipy given the same compiled CasADi model: worst {_x(t['value'])} against ≥ 10×.** "
+                   + "; ".join(parts) + ". Given the compiled model through buffered calls (≈ 17 µs a right-hand "
+                   "side, ≈ 50 µs an exact Jacobian), LSODA needs few evaluations: it switches to non-stiff Adams "
+                   "steps in the smooth stretches and reaches ours's error at its loosest tolerance; BDF and "
+                   "Radau are 3–30× slower than LSODA. Ours pays the equilibrium (scipy is handed it) and one "
+                   "IDAS restart per 500-point chunk; the work–precision table shows the gap per tolerance. The "
+                   "issue's ≈ 8× / 21× (integrator alone, old tolerances, unbuffered RHS) is of the same order.")
     t = tg.get("cli_cold")
     if t and not t["met"]:
         ph = t.get("phases_s") or {}

@@ -302,6 +302,26 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     return res
 
 
+def render_only(out_dir=HERE) -> int:
+    """Re-render results.md, the work–precision plot and the README section from results.json (no runs)."""
+    import json
+    from analysis.io import atomic_write_json
+    from .report import update_readme, write_markdown
+    out_dir = Path(out_dir)
+    res = json.loads((out_dir / "results.json").read_text())
+    res["targets"] = evaluate_targets(res)
+    wp = res["cases"].get("work_precision")
+    if isinstance(wp, dict) and "failed" not in wp:
+        from .speed import plot_work_precision
+        res["work_precision_plot"] = plot_work_precision(wp, out_dir / "work_precision.png")
+    atomic_write_json(out_dir / "results.json", _json_safe(res))
+    write_markdown(res, out_dir / "results.md")
+    if out_dir.resolve() == HERE.resolve():
+        update_readme(res, HERE.parent / "README.md")
+    print(f"rendered {out_dir / 'results.md'} from {out_dir / 'results.json'}", file=sys.stderr)
+    return 0
+
+
 def _json_safe(obj):
     if isinstance(obj, dict):
         return {str(k): _json_safe(v) for k, v in obj.items()}
@@ -326,23 +346,15 @@ def main(argv=None) -> int:
                                                                      "(default: bench/)")
     ap.add_argument("--only", nargs="*", metavar="CASE", help="run only these cases (build, scenarios, "
                     "tolerance_sweep, smoothing_sensitivity, step_density, jit_sensitivity, methods, fixed_step, linearisation, "
-                    "frequency_campaign, ipopt_sizing, profile, input_timing, signal_evaluation)")
+                    "frequency_campaign, ipopt_sizing, profile, input_timing, signal_evaluation, speed_compare, work_precision, "
+                    "cli_cold, ringing, campaign)")
     ap.add_argument("--merge", action="store_true", help="with --only: update those cases in the existing "
                     "results.json of the same mode instead of replacing the file")
-    ap.add_argument("--render", action="store_true", help="only re-render results.md (and the targets) from the "
-                    "existing results.json")
+    ap.add_argument("--render", action="store_true", help="only re-render results.md, the targets, the "
+                    "work–precision plot and the README section from the existing results.json")
     args = ap.parse_args(argv)
     if args.render:
-        import json
-        from analysis.io import atomic_write_json
-        from .report import write_markdown
-        path = Path(args.out) / "results.json"
-        res = json.loads(path.read_text())
-        res["targets"] = evaluate_targets(res)
-        write_markdown(res, Path(args.out) / "results.md")
-        atomic_write_json(path, _json_safe(res))
-        print(f"rendered {Path(args.out) / 'results.md'} from {path}")
-        return 0
+        return render_only(args.out)
     mode = "quick" if args.quick else "full"
     res = run(mode, args.out, args.only, args.merge)
     for t in res["targets"]:
