@@ -23,20 +23,29 @@ MODES = {
         lin_rounds=5,
         freq_idx=(0, 13, 26, 39), freq_cases=((5.0, 20.0),),
         ipopt_rounds=1, freq_pool_check=False,
+        speed_windows={"step": 0.1, "trapezoid": 0.1, "sine": 0.02}, speed_rounds=2,
+        wp_scenarios=(("step", 0.1),), wp_tols=(1e-3, 1e-5, 1e-7), campaign=False, cli_rounds=1,
     ),
     "full": dict(
         build_rounds=5, scenario_rounds=5, scenario_one_chunk=True, scenario_trace=True, scenario_reference=True,
         sweep_rtols=(1e-4, 1e-5, 1e-6, 1e-7, 1e-8), sweep_rounds=3, sweep_t_end=1.0,
         smoothing_t_end=0.2, jit=True,
-        cmp_windows={"step": 1.0, "trapezoid": 1.0, "sine": 0.2}, cmp_rounds=3,
+        cmp_windows={"step": 1.0, "trapezoid": 1.0, "sine": 0.2}, cmp_rounds=2,
         fix_window=0.02, fix_rounds=2, fix_trace=True,
         lin_rounds=20,
         freq_idx=tuple(range(0, 40, 4)) + (39,), freq_cases=((5.0, 20.0), (2.0, -40.0), (8.0, 130.0), (8.0, 20.0)),
         ipopt_rounds=3, freq_pool_check=True,
+        speed_windows={"step": 1.0, "trapezoid": 1.0, "sine": 0.2}, speed_rounds=3,
+        wp_scenarios=(("step", 1.0), ("sine", 0.2)), wp_tols=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8), campaign=True,
+        cli_rounds=3,
     ),
 }
 
 TARGETS = {
+    "rtf14": {"step": 0.03, "trapezoid": 0.03, "sine": 0.1, "sine_aim": 0.05},
+    "scipy_casadi": dict(threshold=10.0),
+    "cli_s": dict(threshold=1.5),
+    "campaign_s": dict(threshold=60.0),
     "scipy_bdf": dict(threshold=10.0, aim=30.0),
     "fixed_step": dict(threshold=50.0),
     "rtf": dict(threshold=0.1, aim=0.02),
@@ -78,6 +87,59 @@ def evaluate_targets(res: dict) -> list:
     out = []
     def ok(d):
         return {k: v for k, v in (d or {}).items() if isinstance(v, dict) and "failed" not in v}
+
+    # issue 14 -------------------------------------------------------------------------------
+    sc = ok(res["cases"].get("scenarios"))
+    if sc:
+        t = TARGETS["rtf14"]
+        per = {k: {"rtf": v["rtf"], "rtf_cpu": v["wall"].get("cpu_median"), "threshold": t[k]}
+               for k, v in sc.items() if k in t}
+        miss = {k: d["rtf"] / d["threshold"] for k, d in per.items() if d["rtf"] > d["threshold"]}
+        out.append({"id": "rtf14", "target": "real-time factor through simulate() defaults, 1-s thesis runs, one "
+                                              "core: ≤ 0.03 step and trapezoid, ≤ 0.1 sine (aim 0.05)",
+                    "value": max(d["rtf"] / d["threshold"] for d in per.values()),
+                    "unit": "× its threshold (worst scenario)", "threshold": 1.0, "met": not miss,
+                    "aim_met": bool(not miss and per.get("sine", {}).get("rtf", 1) <= t["sine_aim"]),
+                    "per_scenario": per, "missed_by": miss})
+    sp = ok(res["cases"].get("speed_compare"))
+    if sp:
+        per, equal = {}, True
+        for name, c in sp.items():
+            best = None
+            for k, v in c.items():
+                if k.startswith("scipy_") and isinstance(v, dict) and "wall" in v:
+                    if best is None or v["wall"]["median"] < best[1]["wall"]["median"]:
+                        best = (k, v)
+            if best is None:
+                continue
+            equal &= bool(best[1].get("equal_or_better_accuracy"))
+            per[name] = {"fastest_scipy": best[0], "speedup_wall": best[1]["time_over_ours"],
+                         "speedup_cpu": best[1].get("cpu_over_ours"), "scipy_rtol": best[1]["rtol"],
+                         "scipy_error_m": best[1]["error_m"], "ours_error_m": c["ours"]["error_m"],
+                         "window_s": c["window_s"]}
+        if per:
+            worst = min(d["speedup_wall"] for d in per.values())
+            out.append({"id": "vs_scipy_casadi", "target": "≥ 10× faster end to end than scipy's best stiff solver "
+                                                           "given the same compiled CasADi RHS and exact Jacobian, "
+                                                           "equal or better accuracy",
+                        "value": worst, "unit": "× (worst scenario)", "threshold": TARGETS["scipy_casadi"]["threshold"],
+                        "met": bool(worst >= TARGETS["scipy_casadi"]["threshold"] and equal), "per_scenario": per,
+                        "equal_accuracy": equal})
+    cl = res["cases"].get("cli_cold")
+    if cl and "wall" in cl:
+        w = cl["wall"]["median"]
+        out.append({"id": "cli_cold", "target": "ehsa simulate of the 1-s step, process start to files written ≤ 1.5 s",
+                    "value": w, "unit": "s", "threshold": TARGETS["cli_s"]["threshold"],
+                    "met": bool(w <= TARGETS["cli_s"]["threshold"]), "phases_s": cl.get("phases_s")})
+    cp = res["cases"].get("campaign")
+    if cp and "wall_s" in cp:
+        w = cp["wall_s"]
+        out.append({"id": "campaign", "target": "thesis nonlinear frequency campaign (ehsa sweep, 11 cases × 40 "
+                                                "frequencies) ≤ 60 s on this 2-core machine",
+                    "value": w, "unit": "s", "threshold": TARGETS["campaign_s"]["threshold"],
+                    "met": bool(w <= TARGETS["campaign_s"]["threshold"] and cp.get("returncode") == 0),
+                    "criterion": cp.get("steady_state_criterion")})
+    # issue 5 (kept) ---------------------------------------------------------------------------
 
     cmp = ok(res["cases"].get("methods"))
     # 1. ours vs scipy BDF at equal or better accuracy
@@ -196,6 +258,15 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     step("fixed_step", lambda: {n: C.fixed_step_comparison(n, cfg["fix_window"], cfg["fix_rounds"],
                                                            trace=cfg["fix_trace"], log=_log)
                                 for n in C.scenarios()})
+    from . import speed as SP
+    step("speed_compare", lambda: {n: SP.casadi_rhs_comparison(n, w, cfg["speed_rounds"], log=_log)
+                                   for n, w in cfg["speed_windows"].items()})
+    step("work_precision", lambda: {n: SP.work_precision(n, w, cfg["wp_tols"], log=_log)
+                                    for n, w in cfg["wp_scenarios"]})
+    step("cli_cold", lambda: SP.cli_cold(cfg["cli_rounds"]))
+    step("ringing", SP.ringing)
+    if cfg["campaign"]:
+        step("campaign", lambda: SP.campaign(log=_log))
     step("linearisation", lambda: C.linearisation_bode(cfg["lin_rounds"]))
     step("frequency_campaign", lambda: C.frequency_campaign(cfg["freq_idx"], cfg["freq_cases"], log=_log,
                                                                    pool_check=cfg["freq_pool_check"]))
@@ -219,9 +290,36 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
         res["targets"] = evaluate_targets(res)
         res["loadavg_end"] = _loadavg()
         res["total_wall_s"] = time.perf_counter() - t_start
+    wp = res["cases"].get("work_precision")
+    if isinstance(wp, dict) and "failed" not in wp:
+        from .speed import plot_work_precision
+        res["work_precision_plot"] = plot_work_precision(wp, out_dir / "work_precision.png")
     atomic_write_json(out_dir / "results.json", _json_safe(res))
     write_markdown(res, out_dir / "results.md")
+    if out_dir.resolve() == HERE.resolve():
+        from .report import update_readme
+        update_readme(res, HERE.parent / "README.md")
     return res
+
+
+def render_only(out_dir=HERE) -> int:
+    """Re-render results.md, the work–precision plot and the README section from results.json (no runs)."""
+    import json
+    from analysis.io import atomic_write_json
+    from .report import update_readme, write_markdown
+    out_dir = Path(out_dir)
+    res = json.loads((out_dir / "results.json").read_text())
+    res["targets"] = evaluate_targets(res)
+    wp = res["cases"].get("work_precision")
+    if isinstance(wp, dict) and "failed" not in wp:
+        from .speed import plot_work_precision
+        res["work_precision_plot"] = plot_work_precision(wp, out_dir / "work_precision.png")
+    atomic_write_json(out_dir / "results.json", _json_safe(res))
+    write_markdown(res, out_dir / "results.md")
+    if out_dir.resolve() == HERE.resolve():
+        update_readme(res, HERE.parent / "README.md")
+    print(f"rendered {out_dir / 'results.md'} from {out_dir / 'results.json'}", file=sys.stderr)
+    return 0
 
 
 def _json_safe(obj):
@@ -248,23 +346,15 @@ def main(argv=None) -> int:
                                                                      "(default: bench/)")
     ap.add_argument("--only", nargs="*", metavar="CASE", help="run only these cases (build, scenarios, "
                     "tolerance_sweep, smoothing_sensitivity, step_density, jit_sensitivity, methods, fixed_step, linearisation, "
-                    "frequency_campaign, ipopt_sizing, profile, input_timing, signal_evaluation)")
+                    "frequency_campaign, ipopt_sizing, profile, input_timing, signal_evaluation, speed_compare, work_precision, "
+                    "cli_cold, ringing, campaign)")
     ap.add_argument("--merge", action="store_true", help="with --only: update those cases in the existing "
                     "results.json of the same mode instead of replacing the file")
-    ap.add_argument("--render", action="store_true", help="only re-render results.md (and the targets) from the "
-                    "existing results.json")
+    ap.add_argument("--render", action="store_true", help="only re-render results.md, the targets, the "
+                    "work–precision plot and the README section from the existing results.json")
     args = ap.parse_args(argv)
     if args.render:
-        import json
-        from analysis.io import atomic_write_json
-        from .report import write_markdown
-        path = Path(args.out) / "results.json"
-        res = json.loads(path.read_text())
-        res["targets"] = evaluate_targets(res)
-        write_markdown(res, Path(args.out) / "results.md")
-        atomic_write_json(path, _json_safe(res))
-        print(f"rendered {Path(args.out) / 'results.md'} from {path}")
-        return 0
+        return render_only(args.out)
     mode = "quick" if args.quick else "full"
     res = run(mode, args.out, args.only, args.merge)
     for t in res["targets"]:
