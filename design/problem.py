@@ -20,11 +20,28 @@ Constraints (all exact, CasADi AD through the model):
   friction; opposed springs keep their preload over the stroke (F_spring0 ≥ K_spring·LeM);
 * geometry: D − d ≥ 2·land; Euler buckling of the rod ≥ safety × stall force.
 
-Closed-loop pole locations are *not* implied by these magnitude and margin constraints: they are
-checked on the optimum by :mod:`design.verify` (and a violation is reported, never hidden).
+Over the envelope (issue 11) every constraint that depends on the operating condition is imposed at every
+corner of ``req.envelope()`` (fluid, temperature, supply and return pressure) at once, sharing the design
+variables: one equilibrium per corner and regime model, one blocked-load state per corner, the crossover
+frequencies per corner and margin regime.  Regimes (``req.regimes_bandwidth``, ``req.regimes_margins``):
+``rest`` linearises the LuGre model at rest (the bristle folded into the rod, its pre-sliding stiffness σ₀
+acting), ``sliding`` the same model built with ``friction_law="viscous"`` (the seal acting only through its
+viscous slope γ·v, the small-signal model of a rod in steady sliding).  The inlet-flow limit then binds at
+its worst (hot) corner and the stall force at its worst (cold, lowest supply, highest return) corner on its
+own; :meth:`SizingProblem.solve` reports where each binds.
+
+The closed-loop pole constraint is in the NLP for the slowest real pole carrying the PI integrator (the one
+the margins cannot see: it creeps to the origin when K_i shrinks): an eigenpair A·v = λ·v, v_I = 1,
+λ ≤ −pole_margin per corner and margin regime (the construction of :class:`design.pi_tuning.OptimalPI`).
+The other poles are held by the Nyquist margins and re-checked on the optimum by :mod:`design.verify`.
+When K_p or K_i is a variable, T_i = K_p/K_i ≤ ``integral_time_max_s`` keeps the integral action honest.
+The stall force must beat the spring force at the stroke end plus the seal friction by ``authority_margin``
+at every corner (at −40 °C the thesis design's stall force is about its 100 N cage preload: the rod barely
+leaves the centre).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -35,10 +52,16 @@ from analysis.simulation import Conditions, equilibrium, get_model
 from ehsa_sym import actuator
 from ehsa_sym.parameters import REGISTRY, ParameterSet
 
-from .requirements import Requirements
+from .requirements import Corner, Requirements
 
 OBJECTIVES = ("mass", "volume", "bandwidth")
+SPRINGS = ("caged", "opposed")
 BW_GRID = (0.02, 0.1, 0.3, 0.5, 0.7, 0.85, 1.0)
+# the bandwidth objective (a variable target f_bw) checks |T| at these fractions of f_bw: dense enough that
+# |T| cannot dip below −3 dB between them unnoticed by more than the verification tolerance (the 7-point
+# BW_GRID let a 404 Hz claim pass with the first crossing at 121 Hz); --refine adds any crossing it misses
+BW_FRACTIONS_DENSE = tuple(float(v) for v in np.round(np.geomspace(0.005, 1.0, 25), 6))
+_W_UNIT = 2 * math.pi * 100.0       # NLP scaling of the crossover frequencies
 # A fixed bandwidth target is checked on the absolute 1-2-5 series below it plus the target itself, so that
 # the frequencies checked for a lower target are a subset of those for a higher one (nested feasible sets:
 # a Pareto front over the target is monotone even where the closed loop dips below the target, e.g. at
@@ -119,6 +142,51 @@ def _blocked_states(model, free_static, wb, w, x_jp_max):
     return ca.vertcat(*xs)
 
 
+
+def _crossovers(A, B, C, D):
+    """Gain crossover (first |L| = 1 from above) and the following phase crossover (Im L = 0, Re L < 0) [Hz] of
+    a numeric SISO open loop, from a log grid 0.1 Hz … 20 kHz refined by linear interpolation (starting values)."""
+    A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
+    f = np.geomspace(0.1, 2e4, 600)
+    n = A.shape[0]
+    L = np.array([(C @ np.linalg.solve(2j * math.pi * fk * np.eye(n) - A, B) + D)[0, 0] for fk in f])
+    mag = np.abs(L)
+    fc = f180 = None
+    for k in range(len(f) - 1):
+        if mag[k] >= 1.0 > mag[k + 1]:
+            a = (math.log(mag[k])) / (math.log(mag[k]) - math.log(mag[k + 1]))
+            fc = f[k] * (f[k + 1] / f[k]) ** a
+            k0 = k
+            break
+    if fc is not None:
+        for k in range(k0, len(f) - 1):
+            if L[k].imag * L[k + 1].imag <= 0 and L[k].real < 0:
+                a = L[k].imag / (L[k].imag - L[k + 1].imag)
+                f180 = f[k] * (f[k + 1] / f[k]) ** a
+                break
+    return fc, f180
+
+
+def slowest_integrator_pole(A, i_I, i_skip=()):
+    """The slowest real eigenvalue of ``A`` whose eigenvector carries the PI integrator state ``i_I`` (scaled
+    states), with the eigenvector normalised to v_I = 1; ``None`` if there is none (states in ``i_skip``, e.g.
+    the decoupled solenoid valve, must not dominate the eigenvector)."""
+    ev, V = np.linalg.eig(np.asarray(A, float))
+    best = None
+    for j in range(ev.size):
+        v = V[:, j]
+        vmax = np.max(np.abs(v))
+        if abs(ev[j].imag) > 1e-9 * max(1.0, abs(ev[j])) or abs(v[i_I]) < 1e-6 * vmax:
+            continue
+        if any(abs(v[i]) > 0.5 * vmax for i in i_skip):
+            continue
+        if best is None or ev[j].real > ev[best].real:
+            best = j
+    if best is None:
+        return None
+    return float(ev[best].real), np.real(V[:, best] / V[i_I, best])
+
+
 @dataclass
 class SizingResult:
     status: str
@@ -128,111 +196,209 @@ class SizingResult:
     objective_value: float
     design: dict
     params: ParameterSet
-    constraints: list = field(default_factory=list)   # dicts: name, value, lower, upper, multiplier, active
+    constraints: list = field(default_factory=list)   # dicts: name, corner, value, lower, upper, multiplier, active
     aux: dict = field(default_factory=dict)
     solve_time: float = 0.0
+    stats: dict = field(default_factory=dict)         # Ipopt iterations, model (NLP function) evaluations, timings
 
 
 class SizingProblem:
-    """Build once; ``solve`` many times (warm starts for a Pareto sweep)."""
+    """Build once; ``solve`` many times (warm starts for a Pareto sweep).
+
+    Parameters
+    ----------
+    req : Requirements
+        With ``req.corners`` the whole envelope is sized in one NLP; without, the operating point alone.
+    params : ParameterSet, optional
+        Base parameters the design variables scale (the registry's by default).
+    objective : {"mass", "volume", "bandwidth"}
+    springs : {"caged", "opposed"}
+        Centring-spring arrangement; ``"caged"`` (the default) is the simulation model's default and the
+        thesis design's.
+    extra_bandwidth : dict, optional
+        Corner index → extra frequencies [Hz] (fixed targets) or fractions (bandwidth objective) at which the
+        bandwidth is imposed besides the grid (added by ``--refine`` where the verification found a dip).
+    """
 
     def __init__(self, req: Requirements, params: ParameterSet | None = None, objective: str = "mass",
-                 springs: str = "opposed"):
+                 springs: str = "caged", extra_bandwidth: dict | None = None, pole_constraint: bool = True):
+        import time
+        t0, c0 = time.perf_counter(), time.process_time()
         if objective not in OBJECTIVES:
             raise ValueError(f"objective '{objective}' is unknown; valid: {', '.join(OBJECTIVES)}")
+        if springs not in SPRINGS:
+            raise ValueError(f"springs '{springs}' is unknown; valid: {', '.join(SPRINGS)}")
         req.validate()
         self.req, self.objective, self.springs = req, objective, springs
+        self.corners = req.envelope()
+        self.regimes = req.regimes()
+        # the rest-model equilibrium is always solved (inlet flow, blocked-load state), constrained or not
+        self.eq_regimes = ["rest"] + [r for r in self.regimes if r != "rest"]
+        self.extra_bandwidth = {int(k): sorted(set(float(f) for f in v)) for k, v in (extra_bandwidth or {}).items()}
+        self.pole_constraint = bool(pole_constraint)
         cond = Conditions(fluid=req.fluid, temperature=req.temperature, supply_pressure=req.supply_pressure,
                           return_pressure=req.return_pressure)
         cond.validate()
-        self.conditions = cond
-        self.base = cond.apply(ParameterSet() if params is None else params)
-        opts = dict(fluid=cond.fluid, include_load=req.include_load, springs=springs)
-        self.mc = get_model(drive="closed", **opts)
-        self.mo = get_model(drive="open", **opts)
+        self.conditions = cond                      # the nominal operating point
+        self.params0 = ParameterSet() if params is None else params
+        self.base = cond.apply(self.params0)
+        self.corner_conditions = [c.conditions() for c in self.corners]
+        self.corner_base = [cc.apply(self.params0) for cc in self.corner_conditions]
+        self.opts = dict(include_load=req.include_load, springs=springs)
+        self.mc = get_model(drive="closed", fluid=cond.fluid, **self.opts)
+        self.mo = get_model(drive="open", fluid=cond.fluid, **self.opts)
         self.names = list(req.variables)
         self.nominal = np.array([REGISTRY[n].value for n in self.names])
         self._build()
+        self.build_time = time.perf_counter() - t0
+        self.build_cpu = time.process_time() - c0
 
     # ------------------------------------------------------------------------------------------
-    def params_of(self, dvec) -> ParameterSet:
+    def model_options(self, regime: str = "rest") -> dict:
+        """Structural model options of ``regime`` (``friction_law="viscous"`` for sliding)."""
+        o = dict(self.opts)
+        if regime == "sliding":
+            o["friction_law"] = "viscous"
+        return o
+
+    def models(self, fluid, regime="rest"):
+        """(closed-loop, open-loop) model of a fluid in a regime (cached by ``get_model``)."""
+        o = self.model_options(regime)
+        return get_model(drive="closed", fluid=fluid, **o), get_model(drive="open", fluid=fluid, **o)
+
+    def params_of(self, dvec, base=None) -> ParameterSet:
         vals = {}
         for n, v, s in zip(self.names, np.asarray(dvec, float), self.nominal):
             lo, hi = REGISTRY[n].bounds
             vals[n] = min(max(float(v) * s, lo), hi)     # Ipopt may relax a bound by ~1e-8
-        return self.base.with_values(**vals)
+        return (self.base if base is None else base).with_values(**vals)
 
-    def _p_expr(self, d):
-        mc = self.mc
-        base = mc.parameter_vector(self.base)
+    def corner_params(self, dvec, k) -> ParameterSet:
+        """The design ``dvec`` at corner ``k`` (its temperature and pressures applied)."""
+        return self.params_of(dvec, self.corner_base[k])
+
+    def _p_expr(self, d, model, base):
+        pv = model.parameter_vector(base)
         items = []
-        for i, n in enumerate(mc.param_names):
+        for i, n in enumerate(model.param_names):
             items.append(d[self.names.index(n)] * self.nominal[self.names.index(n)] if n in self.names
-                         else ca.MX(base[i]))
+                         else ca.MX(pv[i]))
         return ca.vertcat(*items)
 
-    def _build(self):
-        mc, mo, req = self.mc, self.mo, self.req
-        nd = len(self.names)
-        nw = mc.x.numel() + mc.z.numel()
-        names_x = mc.state_names
-        d = ca.MX.sym("d", nd)
-        w = ca.MX.sym("w", nw)
-        free_static = ["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]
-        wb = ca.MX.sym("wb", len(free_static) + mc.z.numel())
-        wc = ca.MX.sym("wc")        # gain crossover / (2π·100 Hz)
-        w180 = ca.MX.sym("w180")    # phase crossover / (2π·100 Hz)
-        fbw = ca.MX.sym("fbw")      # bandwidth / 100 Hz (variable only for the bandwidth objective)
-        p = self._p_expr(d)
-        P = {n: p[i] for i, n in enumerate(mc.param_names)}
-        u0 = ca.DM(mc.input_vector())
-        res_fn = mc.residual_function(steady=True)
-        ode, alg = res_fn(w[:mc.x.numel()], w[mc.x.numel():], u0, p, 0)
-        g, lbg, ubg, gname = [], [], [], []
+    def _bw_checks(self, k, fbw):
+        extra = self.extra_bandwidth.get(k, [])
+        if self.objective == "bandwidth":
+            fr = sorted(set(BW_FRACTIONS_DENSE) | set(extra))
+            return [(fbw * 100.0 * s, f"bandwidth_{s:g}") for s in fr]
+        fs = sorted(set(bandwidth_check_frequencies(self.req.bandwidth_hz)) |
+                    {f for f in extra if f < self.req.bandwidth_hz})
+        return [(f, f"bandwidth_{f:g}Hz") for f in fs]
 
-        def add(expr, lo, hi, name):
+    def _build(self):
+        req = self.req
+        nd = len(self.names)
+        d = ca.MX.sym("d", nd)
+        fbw = ca.MX.sym("fbw")      # bandwidth / 100 Hz (variable only for the bandwidth objective)
+        blocks = [("d", d)]
+        g, lbg, ubg, gname, gcorner = [], [], [], [], []
+
+        def add(expr, lo, hi, name, corner=None):
             expr = ca.vec(expr)
             g.append(expr)
             lbg.extend([lo] * expr.numel())
             ubg.extend([hi] * expr.numel())
             gname.extend([name] * expr.numel())
+            gcorner.extend([corner] * expr.numel())
 
-        add(ca.vertcat(ode, alg), 0.0, 0.0, "equilibrium")
-        # ---- static blocked load at full deflection ------------------------------------------
-        idx_free = [names_x.index(n) for n in free_static]
-        xs = _blocked_states(mc, free_static, wb, w, P["x_jp_max"])
-        ode_b, alg_b = res_fn(xs, wb[len(idx_free):], u0, p, 0)
-        add(ca.vertcat(ode_b[idx_free], alg_b), 0.0, 0.0, "blocked_load_state")
-        area = actuator.piston_area(P)
-        sc = mc.state_scale
-        ip1, ip2 = names_x.index("p1"), names_x.index("p2")
-        stall = (wb[free_static.index("p1")] * sc[ip1] - wb[free_static.index("p2")] * sc[ip2]) * area
-        add(stall / 100.0, req.stall_force_min / 100.0, ca.inf, "stall_force")
-        # ---- linear models at the equilibrium ----------------------------------------------------
-        A_c, B_c, C_c, D_c = self._lin_fn(mc, "x_set_c0", "x")(w, p)
-        A_o, B_o, C_o, D_o = self._lin_fn(mo, "v_err_in", "v_fb")(w, p)
-        w_unit = 2 * math.pi * 100.0
-        bw = fbw * 100.0 if self.objective == "bandwidth" else req.bandwidth_hz
-        re0, im0 = freq_response(A_c, B_c, C_c, D_c, 0.0)       # DC gain (1 while v_max = v_fb_max)
-        dc2 = re0 * re0 + im0 * im0
-        if self.objective == "bandwidth":
-            checks = [(bw * s, f"bandwidth_{s:g}") for s in BW_GRID]
-        else:
-            checks = [(f, f"bandwidth_{f:g}Hz") for f in bandwidth_check_frequencies(bw)]
-        for f_chk, cname in checks:
-            re, im = freq_response(A_c, B_c, C_c, D_c, 2 * math.pi * f_chk)
-            add(re * re + im * im - 0.5 * dc2, 0.0, ca.inf, cname)
-        re_c, im_c = freq_response(A_o, B_o, C_o, D_o, wc * w_unit)
-        add(re_c * re_c + im_c * im_c, 1.0, 1.0, "gain_crossover")
-        add(im_c, -ca.inf, 0.0, "crossover_phase_quadrant")
-        add(re_c, -math.cos(math.radians(req.phase_margin_deg)), ca.inf, "phase_margin")
-        re_p, im_p = freq_response(A_o, B_o, C_o, D_o, w180 * w_unit)
-        add(im_p, 0.0, 0.0, "phase_crossover")
-        add(re_p, -10 ** (-req.gain_margin_db / 20), -1e-6, "gain_margin")
-        add(w180 - 1.05 * wc, 0.0, ca.inf, "crossover_order")
-        # ---- flow, forces, geometry ---------------------------------------------------------------
-        q_in = w[mc.x.numel() + mc.alg_names.index("q_in1")] * mc.alg_scale[mc.alg_names.index("q_in1")]
-        add(q_in * 6e4, -ca.inf, req.inlet_flow_lpm_max, "inlet_flow")
+        def var(name, n):
+            v = ca.MX.sym(name, n)
+            blocks.append((name, v))
+            return v
+
+        self.layout = {"nd": nd, "corners": []}
+        stall_all, q_all, P0 = [], [], None
+        psmax = max(c.supply_pressure for c in self.corners)
+        for k, corner in enumerate(self.corners):
+            lay = {}
+            mc_r, mo_r = self.models(corner.fluid, "rest")
+            p = self._p_expr(d, mc_r, self.corner_base[k])
+            P = {n: p[i] for i, n in enumerate(mc_r.param_names)}
+            if P0 is None:
+                P0 = P
+            u0 = ca.DM(mc_r.input_vector())
+            nx = mc_r.x.numel()
+            eq = {}
+            for rg in self.eq_regimes:
+                mc, mo = self.models(corner.fluid, rg)
+                w = var(f"w_{rg}_{k}", mc.x.numel() + mc.z.numel())
+                pr = p if rg == "rest" else self._p_expr(d, mc, self.corner_base[k])
+                ode, alg = mc.residual_function(steady=True)(w[:mc.x.numel()], w[mc.x.numel():], u0, pr, 0)
+                add(ca.vertcat(ode, alg), 0.0, 0.0, f"equilibrium_{rg}", k)
+                eq[rg] = (mc, mo, w, pr)
+            w_r, mc_q = eq["rest"][2], eq["rest"][0]
+            # ---- static blocked load at full deflection (rest model: the rod is held) ----------
+            names_x = mc_r.state_names
+            free_static = ["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]
+            wb = var(f"wb_{k}", len(free_static) + mc_r.z.numel())
+            idx_free = [names_x.index(n) for n in free_static]
+            xs = _blocked_states(mc_r, free_static, wb, w_r, P["x_jp_max"])
+            ode_b, alg_b = mc_r.residual_function(steady=True)(xs, wb[len(idx_free):], u0, p, 0)
+            add(ca.vertcat(ode_b[idx_free], alg_b), 0.0, 0.0, "blocked_load_state", k)
+            area = actuator.piston_area(P)
+            sc = mc_r.state_scale
+            ip1, ip2 = names_x.index("p1"), names_x.index("p2")
+            stall = (wb[free_static.index("p1")] * sc[ip1] - wb[free_static.index("p2")] * sc[ip2]) * area
+            add(stall / 100.0, req.stall_force_min / 100.0, ca.inf, "stall_force", k)
+            f_fric_k = actuator.seal_friction_level(P, P["p_r"], P["p_r"])
+            if self.springs == "opposed":
+                f_end = 2 * P["K_spring"] * P["L_la"]
+            else:
+                f_end = P["F_spring0"] + P["K_spring"] * P["L_la"]
+            add((stall - (1 + req.authority_margin) * (f_end + f_fric_k)) / 100.0, 0.0, ca.inf, "authority", k)
+            i_rod = math.pi * P["d_rod"] ** 4 / 64
+            f_buckle = math.pi ** 2 * req.rod_modulus * i_rod / P["L_rod"] ** 2
+            add((f_buckle - req.buckling_safety * stall) / 1e3, 0.0, ca.inf, "rod_buckling", k)
+            stall_all.append(stall)
+            # ---- inlet flow at the null ----------------------------------------------------------------
+            wq = w_r
+            iq = mc_q.alg_names.index("q_in1")
+            q_in = wq[mc_q.x.numel() + iq] * mc_q.alg_scale[iq]
+            add(q_in * 6e4, -ca.inf, req.inlet_flow_lpm_max, "inlet_flow", k)
+            q_all.append(q_in)
+            # ---- linear models per regime -------------------------------------------------------------
+            for rg, (mc, mo, w_rg, pr) in eq.items():
+                lin_c = self._lin_fn(mc, "x_set_c0", "x")
+                A_c, B_c, C_c, D_c = lin_c(w_rg, pr)
+                if rg in req.regimes_bandwidth:
+                    re0, im0 = freq_response(A_c, B_c, C_c, D_c, 0.0)
+                    dc2 = re0 * re0 + im0 * im0
+                    for f_chk, cname in self._bw_checks(k, fbw):
+                        re, im = freq_response(A_c, B_c, C_c, D_c, 2 * math.pi * f_chk)
+                        add(re * re + im * im - 0.5 * dc2, 0.0, ca.inf, f"{cname}:{rg}", k)
+                if rg in req.regimes_margins:
+                    A_o, B_o, C_o, D_o = self._lin_fn(mo, "v_err_in", "v_fb")(w_rg, pr)
+                    wc = var(f"wc_{rg}_{k}", 1)
+                    w180 = var(f"w180_{rg}_{k}", 1)
+                    re_c, im_c = freq_response(A_o, B_o, C_o, D_o, wc * _W_UNIT)
+                    add(re_c * re_c + im_c * im_c, 1.0, 1.0, f"gain_crossover:{rg}", k)
+                    add(im_c, -ca.inf, 0.0, f"crossover_phase_quadrant:{rg}", k)
+                    add(re_c, -math.cos(math.radians(req.phase_margin_deg)), ca.inf, f"phase_margin:{rg}", k)
+                    re_p, im_p = freq_response(A_o, B_o, C_o, D_o, w180 * _W_UNIT)
+                    add(im_p, 0.0, 0.0, f"phase_crossover:{rg}", k)
+                    add(re_p, -10 ** (-req.gain_margin_db / 20), -1e-6, f"gain_margin:{rg}", k)
+                    add(w180 - 1.05 * wc, 0.0, ca.inf, f"crossover_order:{rg}", k)
+                    lay[f"wc_{rg}"] = f"wc_{rg}_{k}"
+                    lay[f"w180_{rg}"] = f"w180_{rg}_{k}"
+                    if self.pole_constraint:
+                        n_lin = A_c.shape[0]
+                        lam = var(f"lam_{rg}_{k}", 1)
+                        vec = var(f"vec_{rg}_{k}", n_lin)
+                        res = ca.mtimes(A_c, vec) - lam * vec
+                        lay[f"pole_{rg}"] = (f"lam_{rg}_{k}", f"vec_{rg}_{k}", len(g))
+                        add(res, 0.0, 0.0, f"integrator_eigenpair:{rg}", k)
+            self.layout["corners"].append(lay)
+        P = P0
+        # ---- corner-independent: forces at rest, geometry, gains -------------------------------------
         f_fric = actuator.seal_friction_level(P, P["p_r"], P["p_r"])
         lem = actuator.end_stop_position(P)
         if self.springs == "opposed":
@@ -242,15 +408,16 @@ class SizingProblem:
             f_rec = P["F_spring0"]
         add((f_rec - (1 + req.recentring_margin) * f_fric) / 100.0, 0.0, ca.inf, "recentring")
         add((P["D_piston"] - P["d_rod"]) / 1e-3, 2 * req.land_min / 1e-3, ca.inf, "piston_land")
+        add(P["L_la"] / 1e-3, req.stroke_min / 1e-3, ca.inf, "stroke")
+        if "K_p" in self.names or "K_i" in self.names:
+            add(P["K_i"] * req.integral_time_max_s - P["K_p"], 0.0, ca.inf, "integral_time")
         i_rod = math.pi * P["d_rod"] ** 4 / 64
         f_buckle = math.pi ** 2 * req.rod_modulus * i_rod / P["L_rod"] ** 2
-        add((f_buckle - req.buckling_safety * stall) / 1e3, 0.0, ca.inf, "rod_buckling")
-        add(P["L_la"] / 1e-3, req.stroke_min / 1e-3, ca.inf, "stroke")
         # ---- objective ----------------------------------------------------------------------------------
         rho = P["rho_steel"]
         m_moving = rho * math.pi / 4 * (P["d_rod"] ** 2 * P["L_rod"] + (P["D_piston"] ** 2 - P["d_rod"] ** 2)
                                         * req.piston_length)
-        t_wall = P["p_s"] * P["D_piston"] / (2 * req.wall_stress_allow) + req.wall_min
+        t_wall = psmax * P["D_piston"] / (2 * req.wall_stress_allow) + req.wall_min
         volume = math.pi / 4 * (P["D_piston"] + 2 * t_wall) ** 2 * (2 * lem + req.piston_length + 2 * req.gland_length)
         if self.objective == "mass":
             obj = m_moving / 1e-3        # grams
@@ -258,18 +425,61 @@ class SizingProblem:
             obj = volume / 1e-6          # cm³
         else:
             obj = -fbw
-        xvar = ca.vertcat(d, w, wb, wc, w180, fbw)
-        self.layout = dict(nd=nd, nw=nw, nwb=wb.numel())
-        self.gname = gname
+        blocks.append(("fbw", fbw))
+        self.blocks = {}
+        i = 0
+        for name, v in blocks:
+            self.blocks[name] = slice(i, i + v.numel())
+            i += v.numel()
+        xvar = ca.vertcat(*[v for _, v in blocks])
+        self.nx = i
+        self.gname, self.gcorner = gname, gcorner
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
-        self.nlp = {"x": xvar, "f": obj, "g": ca.vertcat(*g)}
-        self.report_fn = ca.Function("report", [xvar], [m_moving, volume, stall, q_in, f_fric, f_rec, f_buckle])
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 300,
+        self._g_list = g
+        self._xvar, self._obj = xvar, obj
+        stall_v = ca.vertcat(*stall_all)
+        q_v = ca.vertcat(*q_all)
+        self.report_fn = ca.Function("report", [xvar], [m_moving, volume, ca.mmin(stall_v), ca.mmax(q_v), f_fric,
+                                                        f_rec, f_buckle])
+        self.corner_fn = ca.Function("corner_figures", [xvar], [stall_v, q_v])
+        self.solver = None
+
+    def _make_solver(self, x0, warm=False):
+        """The Ipopt solver; the eigenpair residuals are row-scaled by the starting point's |A| (numeric)."""
+        g = ca.vertcat(*self._g_list)
+        scale = np.ones(g.numel())
+        if self.pole_constraint:
+            for k, lay in enumerate(self.layout["corners"]):
+                for key, val in lay.items():
+                    if not key.startswith("pole_"):
+                        continue
+                    rg = key[5:]
+                    A = self._numeric_A(x0, k, rg)
+                    rs = 1.0 / np.maximum(np.max(np.abs(A), axis=1), 1.0)
+                    j0 = sum(int(ca.vec(e).numel()) for e in self._g_list[:val[2]])
+                    scale[j0:j0 + rs.size] = rs
+        g = g * ca.DM(scale)
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 500,
                 "ipopt.tol": 1e-8, "ipopt.hessian_approximation": "limited-memory",
                 "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive"}
-        self.solver = ca.nlpsol("sizing", "ipopt", self.nlp, opts)
+        if warm:       # from a nearly feasible design: a small barrier, so the first steps stay near it
+            opts.update({"ipopt.mu_init": 1e-5, "ipopt.warm_start_init_point": "yes",
+                         "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
+                         "ipopt.warm_start_mult_bound_push": 1e-9})
+        self.g_scale = scale
+        self.solver_warm = warm
+        self.solver = ca.nlpsol("sizing", "ipopt", {"x": self._xvar, "f": self._obj, "g": g}, opts)
+
+    def _numeric_A(self, x, k, rg):
+        corner = self.corners[k]
+        mc, _ = self.models(corner.fluid, rg)
+        w = np.asarray(x)[self.blocks[f"w_{rg}_{k}"]]
+        ps = self.corner_params(np.asarray(x)[self.blocks["d"]], k)
+        A = self._lin_fn(mc, "x_set_c0", "x")(w, mc.parameter_vector(ps))[0]
+        return np.array(ca.DM(A))
 
     @staticmethod
+    @functools.lru_cache(maxsize=64)
     def _lin_fn(model, u_name, y_name):
         nx = model.x.numel()
         w = ca.SX.sym("w", nx + model.z.numel())
@@ -279,35 +489,69 @@ class SizingProblem:
 
     # ------------------------------------------------------------------------------------------
     def bounds(self):
-        nd, nw, nwb = self.layout["nd"], self.layout["nw"], self.layout["nwb"]
-        lbx = np.full(nd + nw + nwb + 3, -np.inf)
+        lbx = np.full(self.nx, -np.inf)
         ubx = np.full_like(lbx, np.inf)
         for i, n in enumerate(self.names):
             lo, hi = self.req.bound(n)
             lbx[i], ubx[i] = lo / self.nominal[i], hi / self.nominal[i]
-        lbx[-3:] = [0.001, 0.001, 0.01]
-        ubx[-3:] = [100.0, 100.0, 50.0]
+        for k, lay in enumerate(self.layout["corners"]):
+            for key, val in lay.items():
+                if key.startswith("wc_") or key.startswith("w180_"):
+                    lbx[self.blocks[val]], ubx[self.blocks[val]] = 0.001, 100.0
+                elif key.startswith("pole_"):
+                    lam, vec, _ = val
+                    lbx[self.blocks[lam]], ubx[self.blocks[lam]] = -1e6, -self.req.pole_margin
+                    sl = self.blocks[vec]
+                    i_I = linear_state_names(self.models(self.corners[k].fluid, key[5:])[0]).index("I_pi")
+                    lbx[sl.start + i_I] = ubx[sl.start + i_I] = 1.0
+        lbx[self.blocks["fbw"]], ubx[self.blocks["fbw"]] = 0.01, 50.0
         return lbx, ubx
 
     def initial_guess(self, dvec=None):
-        """Physical starting point: the given design (default: the registry's), its equilibrium, its
-        blocked-load state and its crossover frequencies."""
-        from analysis.linearise import open_loop
-        from analysis import margins
+        """Physical starting point: the given design (default: the registry's), its equilibrium and blocked-load
+        state at every corner, its crossover frequencies and integrator pole per corner and regime."""
         dvec = np.ones(len(self.names)) if dvec is None else np.asarray(dvec, float)
-        ps = self.params_of(dvec)
-        x0, z0 = equilibrium(self.mc, ps, self.mc.input_vector())
-        w0 = np.concatenate([x0, z0])
-        wb0 = self._blocked_state(w0, ps)
-        ol = open_loop(self.conditions, ps, model_options=dict(include_load=self.req.include_load,
-                                                               springs=self.springs))
-        m = margins.analyse(ol, loop=True)
-        fc = m.gain_crossover_hz or 30.0
-        f180 = m.phase_crossover_hz or 300.0
-        return np.concatenate([dvec, w0, wb0, [fc / 100.0, f180 / 100.0, self.req.bandwidth_hz / 100.0]])
+        x0 = np.zeros(self.nx)
+        x0[self.blocks["d"]] = dvec
+        self.init_notes = []
+        for k, corner in enumerate(self.corners):
+            ps = self.corner_params(dvec, k)
+            w_rest = None
+            for rg in self.eq_regimes:
+                mc, mo = self.models(corner.fluid, rg)
+                xe, ze = equilibrium(mc, ps, mc.input_vector())
+                w = np.concatenate([xe, ze])
+                x0[self.blocks[f"w_{rg}_{k}"]] = w
+                if rg == "rest":
+                    w_rest = w
+                lay = self.layout["corners"][k]
+                if f"wc_{rg}" in lay:
+                    pv = mo.parameter_vector(ps)
+                    Ao, Bo, Co, Do = (np.array(ca.DM(M)) for M in self._lin_fn(mo, "v_err_in", "v_fb")(w, pv))
+                    fc, f180 = _crossovers(Ao, Bo, Co, Do)
+                    x0[self.blocks[lay[f"wc_{rg}"]]] = (fc or 30.0) / 100.0
+                    x0[self.blocks[lay[f"w180_{rg}"]]] = (f180 or 300.0) / 100.0
+                if f"pole_{rg}" in lay:
+                    lam, vec, _ = lay[f"pole_{rg}"]
+                    A = np.array(ca.DM(self._lin_fn(mc, "x_set_c0", "x")(w, mc.parameter_vector(ps))[0]))
+                    names = linear_state_names(mc)
+                    sp = slowest_integrator_pole(A, names.index("I_pi"), (names.index("s_va"),))
+                    if sp is None:
+                        self.init_notes.append(f"corner {k + 1}: no real integrator pole at the start ({rg})")
+                        x0[self.blocks[lam]] = -max(1.0, self.req.pole_margin)
+                        v = np.zeros(A.shape[0])
+                        v[names.index("I_pi")] = 1.0
+                        x0[self.blocks[vec]] = v
+                    else:
+                        x0[self.blocks[lam]] = sp[0]
+                        x0[self.blocks[vec]] = sp[1]
+            mc_r, _ = self.models(corner.fluid, "rest")
+            x0[self.blocks[f"wb_{k}"]] = self._blocked_state(w_rest, ps, mc_r)
+        x0[self.blocks["fbw"]] = self.req.bandwidth_hz / 100.0
+        return x0
 
-    def _blocked_state(self, w0, ps):
-        mc = self.mc
+    def _blocked_state(self, w0, ps, mc=None):
+        mc = self.mc if mc is None else mc
         names_x = mc.state_names
         free_static = ["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]
         idx_free = [names_x.index(n) for n in free_static]
@@ -318,57 +562,140 @@ class SizingProblem:
         rf = ca.rootfinder("blk", "newton", ca.Function("r", [wb], [ca.vertcat(ode[idx_free], alg)]),
                            {"error_on_fail": True, "max_iter": 100})
         nx = mc.x.numel()
-        # continuation from the null state toward full deflection is not needed: start near blocked pressures
         start = np.concatenate([w0[idx_free], w0[nx:]])
         start[0] *= 2.0
         start[1] *= 0.5
         return np.array(rf(start)).ravel()
 
-    def solve(self, x0=None) -> SizingResult:
+    def key_corners(self) -> list:
+        """Indices of the corners that usually bind: the most viscous fluid state at the lowest supply and highest
+        return pressure (bandwidth, stall force), the least viscous at the highest supply and lowest return (inlet
+        flow, loop gain, margins), and the nominal operating point (or the corner nearest to it)."""
+        from ehsa_sym.fluid import kinematic_viscosity
+        nu = [float(kinematic_viscosity(c.fluid, c.temperature)) for c in self.corners]
+        cold = max(range(len(nu)), key=lambda k: (nu[k], -self.corners[k].supply_pressure, self.corners[k].return_pressure))
+        hot = min(range(len(nu)), key=lambda k: (nu[k], -self.corners[k].supply_pressure, self.corners[k].return_pressure))
+        c0 = self.conditions
+        nom = min(range(len(nu)), key=lambda k: (self.corners[k].fluid != c0.fluid,
+                                                 abs(self.corners[k].temperature - c0.temperature),
+                                                 abs(self.corners[k].supply_pressure - c0.supply_pressure),
+                                                 abs(self.corners[k].return_pressure - c0.return_pressure)))
+        return sorted({cold, nom, hot})
+
+    def solve(self, x0=None, staged=None) -> SizingResult:
+        """Solve from ``x0`` (default: the registry design at every corner).
+
+        ``staged`` (default: when there are more than three corners and no ``x0``): first size on the
+        :meth:`key_corners` alone, then solve the whole envelope warm-started from that design (its equilibria,
+        crossovers and poles recomputed at every corner).  Iterations, evaluations and times add up in
+        ``result.stats``; ``stats["stages"]`` has each stage's.
+        """
+        staged = (x0 is None and len(self.corners) > 3) if staged is None else bool(staged)
+        if staged and len(self.corners) > 3:
+            import copy
+            keys = self.key_corners()
+            r1 = copy.copy(self.req)
+            r1.corners = [self.corners[k] for k in keys]
+            sub = SizingProblem(r1, params=self.params0, objective=self.objective, springs=self.springs,
+                                extra_bandwidth={i: self.extra_bandwidth[k] for i, k in enumerate(keys)
+                                                 if k in self.extra_bandwidth},
+                                pole_constraint=self.pole_constraint)
+            res1 = sub.solve(staged=False)
+            nd = len(self.names)
+            x1 = self.initial_guess(res1.aux["x"][:nd])
+            if self.objective == "bandwidth":
+                x1[self.blocks["fbw"]] = res1.aux["x"][sub.blocks["fbw"]]
+            res = self._solve(x1, warm=True)
+            st1 = dict(res1.stats, corners=[self.corners[k].label for k in keys], status=res1.status)
+            st2 = dict(res.stats, status=res.status)
+            res.stats = dict(st2, stages=[st1, st2], iterations=st1["iterations"] + st2["iterations"],
+                             solve_wall_s=st1["solve_wall_s"] + st2["solve_wall_s"],
+                             solve_cpu_s=st1["solve_cpu_s"] + st2["solve_cpu_s"],
+                             model_evaluations={k: st1["model_evaluations"].get(k, 0) + v
+                                                for k, v in st2["model_evaluations"].items()})
+            res.iterations = res.stats["iterations"]
+            res.solve_time = res.stats["solve_wall_s"]
+            return res
+        return self._solve(x0)
+
+    def _solve(self, x0=None, warm=False) -> SizingResult:
         import time
-        lbx, ubx = self.bounds()
         x0 = self.initial_guess() if x0 is None else np.asarray(x0, float)
-        t0 = time.perf_counter()
-        sol = self.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        dt = time.perf_counter() - t0
+        if self.solver is None or self.solver_warm != warm:
+            self._make_solver(x0, warm=warm)
+        lbx, ubx = self.bounds()
+        x0 = np.clip(x0, lbx, ubx)
+        t0, c0 = time.perf_counter(), time.process_time()
+        sol = self.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=self.lbg * self.g_scale, ubg=self.ubg * self.g_scale)
+        dt, dcpu = time.perf_counter() - t0, time.process_time() - c0
         st = self.solver.stats()
         x = np.array(sol["x"]).ravel()
-        gval = np.array(sol["g"]).ravel()
-        lam = np.array(sol["lam_g"]).ravel()
-        nd = self.layout["nd"]
+        gval = np.array(sol["g"]).ravel() / self.g_scale
+        lam = np.array(sol["lam_g"]).ravel() * self.g_scale
+        nd = len(self.names)
         design = {n: float(v * s) for n, v, s in zip(self.names, x[:nd], self.nominal)}
         cons = []
         seen = {}
         for k, name in enumerate(self.gname):
-            if name in ("equilibrium", "blocked_load_state"):
+            if name.startswith(("equilibrium", "blocked_load_state", "integrator_eigenpair")):
                 continue
             lo, hi = self.lbg[k], self.ubg[k]
             active = (np.isfinite(lo) and abs(gval[k] - lo) <= 1e-6 * max(1, abs(lo))) or \
                      (np.isfinite(hi) and abs(gval[k] - hi) <= 1e-6 * max(1, abs(hi)))
-            key = name if name not in seen else f"{name}#{seen[name]}"
-            seen[name] = seen.get(name, 0) + 1
-            cons.append(dict(name=key, value=float(gval[k]), lower=float(lo), upper=float(hi),
-                             multiplier=float(lam[k]), active=bool(active and lo != hi)))
+            ck = self.gcorner[k]
+            base = name if ck is None else f"{name}@{ck + 1}"
+            key = base if base not in seen else f"{base}#{seen[base]}"
+            seen[base] = seen.get(base, 0) + 1
+            cons.append(dict(name=key, constraint=name, corner=ck, value=float(gval[k]), lower=float(lo),
+                             upper=float(hi), multiplier=float(lam[k]), active=bool(active and lo != hi)))
         lam_x = np.array(sol["lam_x"]).ravel()
         for i, n in enumerate(self.names):
             at_lo = abs(x[i] - lbx[i]) <= 1e-7 * max(1, abs(lbx[i]))
             at_hi = abs(x[i] - ubx[i]) <= 1e-7 * max(1, abs(ubx[i]))
-            cons.append(dict(name=f"bound:{n}", value=design[n], lower=float(lbx[i] * self.nominal[i]),
-                             upper=float(ubx[i] * self.nominal[i]), multiplier=float(lam_x[i]),
-                             active=bool(at_lo or at_hi)))
+            cons.append(dict(name=f"bound:{n}", constraint=f"bound:{n}", corner=None, value=design[n],
+                             lower=float(lbx[i] * self.nominal[i]), upper=float(ubx[i] * self.nominal[i]),
+                             multiplier=float(lam_x[i]), active=bool(at_lo or at_hi)))
+        for k, lay in enumerate(self.layout["corners"]):
+            for key, val in lay.items():
+                if key.startswith("pole_"):
+                    j = self.blocks[val[0]].start
+                    if abs(x[j] + self.req.pole_margin) <= 1e-6 * max(1.0, self.req.pole_margin):
+                        cons.append(dict(name=f"pole_margin:{key[5:]}@{k + 1}", constraint=f"pole_margin:{key[5:]}",
+                                         corner=k, value=float(x[j]), lower=-1e6, upper=-self.req.pole_margin,
+                                         multiplier=float(lam_x[j]), active=True))
         m, vol, stall, q, ff, frec, fb = (float(v) for v in self.report_fn(x))
+        stall_c, q_c = (np.array(v).ravel() for v in self.corner_fn(x))
+        per_corner = []
+        for k, c in enumerate(self.corners):
+            lay = self.layout["corners"][k]
+            row = {"corner": c.to_dict(), "stall_force_n": float(stall_c[k]), "inlet_flow_lpm": float(q_c[k] * 6e4)}
+            for rg in self.eq_regimes:
+                if f"wc_{rg}" in lay:
+                    row[f"gain_crossover_hz_{rg}"] = float(x[self.blocks[lay[f'wc_{rg}']]][0] * 100)
+                    row[f"phase_crossover_hz_{rg}"] = float(x[self.blocks[lay[f'w180_{rg}']]][0] * 100)
+                if f"pole_{rg}" in lay:
+                    row[f"integrator_pole_{rg}"] = float(x[self.blocks[lay[f'pole_{rg}'][0]]][0])
+            per_corner.append(row)
+        fb_ = float(x[self.blocks["fbw"]][0] * 100)
         aux = dict(moving_mass_kg=m, envelope_volume_m3=vol, stall_force_n=stall, inlet_flow_lpm=q * 6e4,
                    seal_friction_unpressurised_n=ff, recentring_force_n=frec, buckling_load_n=fb,
-                   gain_crossover_hz=float(x[-3] * 100), phase_crossover_hz=float(x[-2] * 100),
-                   bandwidth_target_hz=float(x[-1] * 100) if self.objective == "bandwidth" else self.req.bandwidth_hz,
-                   x=x)
+                   bandwidth_target_hz=fb_ if self.objective == "bandwidth" else self.req.bandwidth_hz,
+                   corners=per_corner, worst_stall_corner=int(np.argmin(stall_c)),
+                   worst_flow_corner=int(np.argmax(q_c)), x=x)
+        if per_corner and "gain_crossover_hz_rest" in per_corner[0]:
+            aux["gain_crossover_hz"] = per_corner[0]["gain_crossover_hz_rest"]
+            aux["phase_crossover_hz"] = per_corner[0]["phase_crossover_hz_rest"]
+        stats = {"iterations": int(st.get("iter_count", -1)), "n_corners": len(self.corners),
+                 "regimes": list(self.regimes), "n_variables": int(self.nx), "n_constraints": int(len(self.lbg)),
+                 "solve_wall_s": dt, "solve_cpu_s": dcpu,
+                 "model_evaluations": {k[7:]: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         return SizingResult(status=st.get("return_status", "unknown"), success=bool(st.get("success", False)),
                             iterations=int(st.get("iter_count", -1)), objective=self.objective,
                             objective_value=float(sol["f"]), design=design, params=self.params_of(x[:nd]),
-                            constraints=cons, aux=aux, solve_time=dt)
+                            constraints=cons, aux=aux, solve_time=dt, stats=stats)
 
 
-def size(requirements=None, objective: str = "mass", springs: str = "opposed",
+def size(requirements=None, objective: str = "mass", springs: str = "caged",
          params: ParameterSet | None = None) -> SizingResult:
     """Optimal sizing with Ipopt: build the NLP for ``requirements`` and solve it once.
 
@@ -379,8 +706,8 @@ def size(requirements=None, objective: str = "mass", springs: str = "opposed",
         requirements table (``design/requirements_default.toml``).
     objective : {"mass", "volume", "bandwidth"}
         What to minimise (mass, envelope volume) or maximise (closed-loop bandwidth).
-    springs : {"opposed", "caged"}
-        Centring-spring arrangement.
+    springs : {"caged", "opposed"}
+        Centring-spring arrangement (caged: the model's default and the thesis design's).
     params : ParameterSet, optional
         Base parameters the design variables scale.
 

@@ -1,4 +1,12 @@
-"""Sizing requirements, read from TOML (a default reproducing the thesis's requirements table ships here)."""
+"""Sizing requirements, read from TOML (a default reproducing the thesis's requirements table ships here).
+
+Besides the single ``[operating_point]`` of the first sizing tool, a requirements file may carry an
+``[envelope]`` section (the corners of the qualification envelope the design must hold at, each one a fluid,
+a temperature and a supply and return pressure: the requirements table of chapter 2 spans −40…135 °C,
+17–20 MPa supply, 0.3–0.7 MPa return and three fluids) and a ``[regimes]`` section (which small-signal
+linearisations carry the bandwidth and the margin/pole constraints: ``rest`` — the seal stuck in its
+pre-sliding stiffness — and ``sliding`` — the seal acting only through its viscous slope while the rod moves).
+"""
 from __future__ import annotations
 
 import math
@@ -10,6 +18,32 @@ from ehsa_sym.parameters import REGISTRY
 
 DEFAULT_FILE = Path(__file__).with_name("requirements_default.toml")
 OPTIONAL_VARIABLES = ("K_p", "K_i", "d_jet")
+REGIMES = ("rest", "sliding")
+
+
+@dataclass(frozen=True)
+class Corner:
+    """One corner of the envelope (SI units: K, Pa)."""
+    fluid: str = "MIL-PRF-83282"
+    temperature: float = 293.15
+    supply_pressure: float = 17e6
+    return_pressure: float = 0.3e6
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``83282 −40 °C 17/0.7 MPa``."""
+        fl = self.fluid.replace("MIL-PRF-", "")
+        return (f"{fl} {self.temperature - 273.15:+.0f} °C {self.supply_pressure / 1e6:g}/"
+                f"{self.return_pressure / 1e6:g} MPa")
+
+    def conditions(self):
+        from analysis.simulation import Conditions
+        return Conditions(fluid=self.fluid, temperature=self.temperature, supply_pressure=self.supply_pressure,
+                          return_pressure=self.return_pressure)
+
+    def to_dict(self) -> dict:
+        return {"label": self.label, "fluid": self.fluid, "temperature_c": self.temperature - 273.15,
+                "supply_pressure_mpa": self.supply_pressure / 1e6, "return_pressure_mpa": self.return_pressure / 1e6}
 
 
 @dataclass
@@ -34,6 +68,12 @@ class Requirements:
     piston_length: float = 7e-3
     gland_length: float = 8e-3
     include_load: bool = True
+    integral_time_max_s: float = 30.0    # T_i = K_p/K_i ≤ this when K_p or K_i is a design variable
+    authority_margin: float = 0.5        # stall force ≥ (1 + margin)·(spring force at the stroke end + seal friction)
+    limit_cycle_max_m: float = 2e-6      # sustained oscillation after a step: half peak-to-peak of the fundamental
+    corners: list = field(default_factory=list)   # list of Corner; empty: the operating point alone
+    regimes_bandwidth: list = field(default_factory=lambda: ["sliding"])
+    regimes_margins: list = field(default_factory=lambda: ["rest", "sliding"])
     variables: list = field(default_factory=lambda: ["D_piston", "d_rod", "L_la", "K_spring", "F_spring0"])
     bounds: dict = field(default_factory=dict)   # name → (lo, hi) overrides, inside the registry bounds
 
@@ -55,6 +95,30 @@ class Requirements:
         pos("land_min", self.land_min, 0.0, 0.02, strict=False)
         pos("wall_stress_allow", self.wall_stress_allow, 1e6, 2e9)
         pos("temperature", self.temperature, 200.0, 450.0)
+        pos("integral_time_max_s", self.integral_time_max_s, 0.0, 1e5)
+        pos("authority_margin", self.authority_margin, -1.0, 10.0, strict=False)
+        pos("limit_cycle_max_m", self.limit_cycle_max_m, 0.0, 1e-3)
+        for key, regs in (("bandwidth", self.regimes_bandwidth), ("margins", self.regimes_margins)):
+            if not regs:
+                raise ValueError(f"regimes.{key} is empty: give at least one of {', '.join(REGIMES)}")
+            for rg in regs:
+                if rg not in REGIMES:
+                    hint = (" (the describing-function regime depends on the signal amplitude: it is checked by the "
+                            "nonlinear verification, not imposed in the NLP)" if rg == "describing" else "")
+                    raise ValueError(f"regimes.{key}: regime {rg!r} is unknown; valid: {', '.join(REGIMES)}{hint}")
+        from ehsa_sym import fluid as fluid_mod
+        for k, c in enumerate(self.corners):
+            try:
+                fl = fluid_mod.get_fluid(c.fluid)
+                fluid_mod.check_temperature(fl, c.temperature)
+            except ValueError as exc:
+                raise ValueError(f"envelope corner {k + 1}: {exc}") from None
+            if not (1e6 <= c.supply_pressure <= 40e6):
+                raise ValueError(f"envelope corner {k + 1}: supply_pressure_mpa = {c.supply_pressure / 1e6:g} is "
+                                 f"outside the valid range [1, 40]")
+            if not (0.0 < c.return_pressure < c.supply_pressure):
+                raise ValueError(f"envelope corner {k + 1}: return_pressure_mpa = {c.return_pressure / 1e6:g} must "
+                                 f"be in (0, supply_pressure_mpa = {c.supply_pressure / 1e6:g})")
         if self.supply_pressure <= self.return_pressure:
             raise ValueError(f"requirement 'supply_pressure_mpa' = {self.supply_pressure / 1e6:g} must exceed "
                              f"return_pressure_mpa = {self.return_pressure / 1e6:g}")
@@ -80,6 +144,66 @@ class Requirements:
     def bound(self, name):
         return tuple(self.bounds.get(name, REGISTRY[name].bounds))
 
+    def envelope(self) -> list:
+        """The corners the design must hold at (the operating point alone when no envelope is given)."""
+        if self.corners:
+            return list(self.corners)
+        return [Corner(self.fluid, self.temperature, self.supply_pressure, self.return_pressure)]
+
+    def regimes(self) -> list:
+        """Every regime that carries a constraint, in the order of :data:`REGIMES`."""
+        return [r for r in REGIMES if r in self.regimes_bandwidth or r in self.regimes_margins]
+
+
+ENVELOPE_KEYS = ("fluid", "temperature_c", "supply_pressure_mpa", "return_pressure_mpa")
+GRID_KEYS = {"fluids": "fluid", "temperatures_c": "temperature_c", "supply_pressures_mpa": "supply_pressure_mpa",
+             "return_pressures_mpa": "return_pressure_mpa"}
+
+
+def _corners(env: dict, path, num, op: Corner) -> list:
+    """Corners of an ``[envelope]`` section: an explicit ``corners`` list, or the full-factorial ``grid`` of
+    ``fluids × temperatures_c × supply_pressures_mpa × return_pressures_mpa`` (missing axes: the operating point)."""
+    unknown = set(env) - {"corners", *GRID_KEYS}
+    if unknown:
+        raise ValueError(f"requirements file '{path}': unknown key(s) in [envelope]: {', '.join(sorted(unknown))}")
+    if "corners" in env and set(env) & set(GRID_KEYS):
+        raise ValueError(f"requirements file '{path}': [envelope] takes either 'corners' or the grid keys "
+                         f"({', '.join(GRID_KEYS)}), not both")
+
+    def corner(d: dict, where: str) -> Corner:
+        if not isinstance(d, dict):
+            raise ValueError(f"{where} must be a table {{fluid = ..., temperature_c = ..., ...}}")
+        bad = set(d) - set(ENVELOPE_KEYS)
+        if bad:
+            raise ValueError(f"{where}: unknown key(s) {', '.join(sorted(bad))}; valid: {', '.join(ENVELOPE_KEYS)}")
+        fl = d.get("fluid", op.fluid)
+        if not isinstance(fl, str):
+            raise ValueError(f"{where}: fluid = {fl!r} is not a name")
+        t = num(f"{where}.temperature_c", d["temperature_c"]) + 273.15 if "temperature_c" in d else op.temperature
+        ps = (num(f"{where}.supply_pressure_mpa", d["supply_pressure_mpa"]) * 1e6 if "supply_pressure_mpa" in d
+              else op.supply_pressure)
+        pr = (num(f"{where}.return_pressure_mpa", d["return_pressure_mpa"]) * 1e6 if "return_pressure_mpa" in d
+              else op.return_pressure)
+        return Corner(fl, t, ps, pr)
+
+    if "corners" in env:
+        cs = env["corners"]
+        if not isinstance(cs, list) or not cs:
+            raise ValueError(f"requirements file '{path}': [envelope] corners must be a non-empty list of tables")
+        return [corner(d, f"envelope corner {k + 1}") for k, d in enumerate(cs)]
+    axes = {}
+    for key, single in GRID_KEYS.items():
+        if key in env:
+            v = env[key]
+            if not isinstance(v, list) or not v:
+                raise ValueError(f"requirements file '{path}': [envelope] {key} must be a non-empty list")
+            axes[single] = v
+    if not axes:
+        return []
+    import itertools
+    keys = list(axes)
+    return [corner(dict(zip(keys, combo)), "envelope grid point") for combo in itertools.product(*axes.values())]
+
 
 def load_requirements(path=None) -> Requirements:
     """Read a requirements TOML file (the default when ``path`` is None)."""
@@ -90,6 +214,13 @@ def load_requirements(path=None) -> Requirements:
         raise ValueError(f"requirements file '{path}' does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"requirements file '{path}' is not valid TOML: {exc}") from None
+    sections = ("operating_point", "dynamics", "flow", "force", "geometry", "variables", "bounds", "envelope",
+                "regimes")
+    for key, value in data.items():
+        if key not in sections:
+            raise ValueError(f"requirements file '{path}': unknown section [{key}]; valid: {', '.join(sections)}")
+        if not isinstance(value, dict):
+            raise ValueError(f"requirements file '{path}': [{key}] must be a section (a table)")
     r = Requirements()
     op = data.get("operating_point", {})
     sec = {k: v for s in ("dynamics", "flow", "force", "geometry") for k, v in data.get(s, {}).items()}
@@ -110,12 +241,28 @@ def load_requirements(path=None) -> Requirements:
     if "include_load" in op:
         r.include_load = bool(op["include_load"])
     for key, value in sec.items():
-        if not hasattr(r, key) or key in ("variables", "bounds", "fluid"):
+        if not hasattr(r, key) or key in ("variables", "bounds", "fluid", "corners", "regimes_bandwidth",
+                                          "regimes_margins", "include_load"):
             raise ValueError(f"requirements file '{path}': unknown key '{key}'")
         setattr(r, key, num(key, value))
     var = data.get("variables", {})
     if "names" in var or "optional" in var:
         r.variables = list(var.get("names", r.variables)) + list(var.get("optional", []))
+    op_corner = Corner(r.fluid, r.temperature, r.supply_pressure, r.return_pressure)
+    r.corners = _corners(data.get("envelope", {}), path, num, op_corner)
+    reg = data.get("regimes", {})
+    bad = set(reg) - {"bandwidth", "margins"}
+    if bad:
+        raise ValueError(f"requirements file '{path}': unknown key(s) in [regimes]: {', '.join(sorted(bad))}; "
+                         f"valid: bandwidth, margins")
+    for key in ("bandwidth", "margins"):
+        if key in reg:
+            v = reg[key]
+            if isinstance(v, str):
+                v = [v]
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise ValueError(f"requirements file '{path}': regimes.{key} must be a list of regime names")
+            setattr(r, f"regimes_{key}", list(v))
     for name, b in data.get("bounds", {}).items():
         if not (isinstance(b, list) and len(b) == 2):
             raise ValueError(f"bounds for '{name}' must be [lower, upper]")
