@@ -157,6 +157,8 @@ def run(quick: bool = True, seed: int = 1) -> dict:
     from design.requirements import load_requirements
 
     req = load_requirements()
+    req.corners = []          # the single operating point: the black box evaluates one corner (bench/design_envelope.py
+                              # times the envelope NLP)
     t0 = time.perf_counter()
     pb = SizingProblem(req, objective="mass")
     t_build = time.perf_counter() - t0

@@ -510,7 +510,14 @@ class SizingProblem:
     def initial_guess(self, dvec=None):
         """Physical starting point: the given design (default: the registry's), its equilibrium and blocked-load
         state at every corner, its crossover frequencies and integrator pole per corner and regime."""
-        dvec = np.ones(len(self.names)) if dvec is None else np.asarray(dvec, float)
+        if dvec is None:
+            dvec = np.ones(len(self.names))
+            if "K_i" in self.names:     # start inside the integral-time limit (the printed T_i is 25.6 s)
+                kp = self.base["K_p"] if "K_p" not in self.names else self.nominal[self.names.index("K_p")]
+                i = self.names.index("K_i")
+                ki = min(max(self.nominal[i], 1.05 * kp / self.req.integral_time_max_s), self.req.bound("K_i")[1])
+                dvec[i] = ki / self.nominal[i]
+        dvec = np.asarray(dvec, float)
         x0 = np.zeros(self.nx)
         x0[self.blocks["d"]] = dvec
         self.init_notes = []
@@ -551,21 +558,34 @@ class SizingProblem:
         return x0
 
     def _blocked_state(self, w0, ps, mc=None):
+        """Blocked-load static state at full jet-pipe deflection (Newton; a continuation in the deflection from
+        the null when a direct start fails, e.g. for a far-off design at −40 °C)."""
         mc = self.mc if mc is None else mc
         names_x = mc.state_names
         free_static = ["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]
         idx_free = [names_x.index(n) for n in free_static]
         wb = ca.SX.sym("wb", len(free_static) + mc.z.numel())
+        xj = ca.SX.sym("xj")
         pvec = mc.parameter_vector(ps)
-        xs = _blocked_states(mc, free_static, wb, w0, ps["x_jp_max"])
+        xs = _blocked_states(mc, free_static, wb, w0, xj)
         ode, alg = mc.residual_function(steady=True)(xs, wb[len(idx_free):], mc.input_vector(), pvec, 0)
-        rf = ca.rootfinder("blk", "newton", ca.Function("r", [wb], [ca.vertcat(ode[idx_free], alg)]),
+        rf = ca.rootfinder("blk", "newton", ca.Function("r", [wb, xj], [ca.vertcat(ode[idx_free], alg)]),
                            {"error_on_fail": True, "max_iter": 100})
         nx = mc.x.numel()
-        start = np.concatenate([w0[idx_free], w0[nx:]])
-        start[0] *= 2.0
-        start[1] *= 0.5
-        return np.array(rf(start)).ravel()
+        null = np.concatenate([w0[idx_free], w0[nx:]])
+        x_full = float(ps["x_jp_max"])
+        for f1, f2 in ((2.0, 0.5), (1.5, 0.7), (3.0, 0.3)):
+            start = null.copy()
+            start[0] *= f1
+            start[1] *= f2
+            try:
+                return np.array(rf(start, x_full)).ravel()
+            except RuntimeError:
+                pass
+        cur = null.copy()
+        for s_ in np.linspace(0.05, 1.0, 20):
+            cur = np.array(rf(cur, s_ * x_full)).ravel()
+        return cur
 
     def key_corners(self) -> list:
         """Indices of the corners that usually bind: the most viscous fluid state at the lowest supply and highest
@@ -582,41 +602,59 @@ class SizingProblem:
                                                  abs(self.corners[k].return_pressure - c0.return_pressure)))
         return sorted({cold, nom, hot})
 
-    def solve(self, x0=None, staged=None) -> SizingResult:
-        """Solve from ``x0`` (default: the registry design at every corner).
+    def solve(self, x0=None, staged=None, warm=False) -> SizingResult:
+        """Solve from ``x0`` (default: staged from the registry design).
 
-        ``staged`` (default: when there are more than three corners and no ``x0``): first size on the
-        :meth:`key_corners` alone, then solve the whole envelope warm-started from that design (its equilibria,
-        crossovers and poles recomputed at every corner).  Iterations, evaluations and times add up in
-        ``result.stats``; ``stats["stages"]`` has each stage's.
+        ``staged`` (default: when no ``x0`` is given): a continuation over the corner set — first the nominal
+        operating point alone, then (with more than three corners) the :meth:`key_corners`, then the whole
+        envelope, each stage warm-started from the previous stage's design (its equilibria, crossovers and
+        poles recomputed at every corner).  A far-off corner such as −40 °C is not solved from the registry
+        design directly: there the thesis design barely moves (its stall force is about its cage preload).
+        Iterations, evaluations and times add up in ``result.stats``; ``stats["stages"]`` has each stage's.
         """
-        staged = (x0 is None and len(self.corners) > 3) if staged is None else bool(staged)
-        if staged and len(self.corners) > 3:
-            import copy
-            keys = self.key_corners()
+        staged = (x0 is None) if staged is None else bool(staged)
+        if not staged:
+            return self._solve(x0, warm=warm)
+        import copy
+        nominal = Corner(self.req.fluid, self.req.temperature, self.req.supply_pressure, self.req.return_pressure)
+        plan = []
+        if self.corners != [nominal]:
+            plan.append([nominal])
+        if len(self.corners) > 3:
+            plan.append([self.corners[k] for k in self.key_corners()])
+        stages, d = [], None
+        nd = len(self.names)
+        fbw = None
+        for cs in plan:
             r1 = copy.copy(self.req)
-            r1.corners = [self.corners[k] for k in keys]
+            r1.corners = list(cs)
+            extra = {i: self.extra_bandwidth[self.corners.index(c)] for i, c in enumerate(cs)
+                     if c in self.corners and self.corners.index(c) in self.extra_bandwidth}
             sub = SizingProblem(r1, params=self.params0, objective=self.objective, springs=self.springs,
-                                extra_bandwidth={i: self.extra_bandwidth[k] for i, k in enumerate(keys)
-                                                 if k in self.extra_bandwidth},
-                                pole_constraint=self.pole_constraint)
-            res1 = sub.solve(staged=False)
-            nd = len(self.names)
-            x1 = self.initial_guess(res1.aux["x"][:nd])
-            if self.objective == "bandwidth":
-                x1[self.blocks["fbw"]] = res1.aux["x"][sub.blocks["fbw"]]
-            res = self._solve(x1, warm=True)
-            st1 = dict(res1.stats, corners=[self.corners[k].label for k in keys], status=res1.status)
-            st2 = dict(res.stats, status=res.status)
-            res.stats = dict(st2, stages=[st1, st2], iterations=st1["iterations"] + st2["iterations"],
-                             solve_wall_s=st1["solve_wall_s"] + st2["solve_wall_s"],
-                             solve_cpu_s=st1["solve_cpu_s"] + st2["solve_cpu_s"],
-                             model_evaluations={k: st1["model_evaluations"].get(k, 0) + v
-                                                for k, v in st2["model_evaluations"].items()})
-            res.iterations = res.stats["iterations"]
-            res.solve_time = res.stats["solve_wall_s"]
-            return res
-        return self._solve(x0)
+                                extra_bandwidth=extra, pole_constraint=self.pole_constraint)
+            xs = None if d is None else sub.initial_guess(d)
+            if xs is not None and fbw is not None:
+                xs[sub.blocks["fbw"]] = fbw
+            rs = sub._solve(xs, warm=d is not None)
+            stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status))
+            if rs.success:
+                d = rs.aux["x"][:nd]
+                fbw = rs.aux["x"][sub.blocks["fbw"]]
+        xl = None if d is None else self.initial_guess(d)
+        if xl is not None and fbw is not None:
+            xl[self.blocks["fbw"]] = fbw
+        res = self._solve(xl, warm=xl is not None)
+        stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status))
+        tot = lambda key: sum(s_[key] for s_ in stages)
+        evals = {}
+        for s_ in stages:
+            for k, v in s_["model_evaluations"].items():
+                evals[k] = evals.get(k, 0) + v
+        res.stats = dict(res.stats, stages=stages, iterations=tot("iterations"), solve_wall_s=tot("solve_wall_s"),
+                         solve_cpu_s=tot("solve_cpu_s"), model_evaluations=evals)
+        res.iterations = res.stats["iterations"]
+        res.solve_time = res.stats["solve_wall_s"]
+        return res
 
     def _solve(self, x0=None, warm=False) -> SizingResult:
         import time

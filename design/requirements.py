@@ -68,7 +68,8 @@ class Requirements:
     piston_length: float = 7e-3
     gland_length: float = 8e-3
     include_load: bool = True
-    integral_time_max_s: float = 30.0    # T_i = K_p/K_i ≤ this when K_p or K_i is a design variable
+    step_settling_max_s: float = 0.2     # the 1.5 mm step settles (2 % band) within this at every corner
+    integral_time_max_s: float = 0.2    # T_i = K_p/K_i ≤ this when K_p or K_i is a design variable
     authority_margin: float = 0.5        # stall force ≥ (1 + margin)·(spring force at the stroke end + seal friction)
     limit_cycle_max_m: float = 2e-6      # sustained oscillation after a step: half peak-to-peak of the fundamental
     corners: list = field(default_factory=list)   # list of Corner; empty: the operating point alone
@@ -96,6 +97,7 @@ class Requirements:
         pos("wall_stress_allow", self.wall_stress_allow, 1e6, 2e9)
         pos("temperature", self.temperature, 200.0, 450.0)
         pos("integral_time_max_s", self.integral_time_max_s, 0.0, 1e5)
+        pos("step_settling_max_s", self.step_settling_max_s, 0.0, 0.5)
         pos("authority_margin", self.authority_margin, -1.0, 10.0, strict=False)
         pos("limit_cycle_max_m", self.limit_cycle_max_m, 0.0, 1e-3)
         for key, regs in (("bandwidth", self.regimes_bandwidth), ("margins", self.regimes_margins)):

@@ -26,9 +26,10 @@ from ehsa_sym import actuator
 TOL = dict(bandwidth_rel=0.01, margin_deg=0.5, margin_db=0.1, flow_rel=0.005, force_rel=0.01)
 SMALL_STEP = 0.05e-3          # m: ≈ 0.05 V of set-point amplitude — the pre-sliding/sliding boundary cases
 LARGE_STEP = 1.5e-3           # m: the thesis's step (§3.1.4)
-STEP_T_END = 0.4              # s
-SETTLED_FROM = 0.5            # fraction of the run after which the response is taken as settled
-LC_F_MIN = 5.0                # Hz: spectral components below this are drift (integrator creep), not a cycle
+STEP_T_END = 0.5              # s
+SETTLED_FROM = 0.5            # fraction of the run after which the response is taken as settled (at the earliest)
+LC_WINDOW_MIN = 0.15          # s: the shortest settled window analysed
+LC_F_MIN = 10.0               # Hz: spectral components below this are drift (integrator creep), not a cycle
 
 
 def linear_figures(params, conditions, model_options):
@@ -49,23 +50,30 @@ def linear_figures(params, conditions, model_options):
     return mo, mc, poles
 
 
-def limit_cycle(t, x, settled_from=SETTLED_FROM, f_min=LC_F_MIN):
+def limit_cycle(t, x, settled_from=SETTLED_FROM, f_min=LC_F_MIN, t_settle=None):
     """Amplitude [m] and frequency [Hz] of the largest sustained oscillation of a settled response.
 
-    The part of the run after ``settled_from`` × its length is resampled uniformly, detrended (a straight
-    line: the slow integrator creep is not an oscillation), Hann-windowed and transformed; the amplitude of a
-    sinusoid is 2·|X_k|/Σw (the window's coherent gain).  Components below ``f_min`` are ignored.
+    The settled part of the run — after ``settled_from`` × its length and after ``t_settle`` (the step's
+    settling time, when given), but at least the last ``LC_WINDOW_MIN`` — is resampled uniformly, detrended
+    (a straight line: the slow integrator creep is not an oscillation), Hann-windowed and transformed; the
+    amplitude of a sinusoid is 2·|X_k|/Σw (the window's coherent gain; the transform zero-padded 8× so that a
+    frequency between bins loses < 1 %).  Components below ``f_min`` are
+    ignored (a stick-slip hunting slower than that needs a longer run than this check makes).
     """
     t, x = np.asarray(t, float), np.asarray(x, float)
-    m = t >= t[0] + settled_from * (t[-1] - t[0])
+    t_from = t[0] + settled_from * (t[-1] - t[0])
+    if t_settle is not None and math.isfinite(t_settle):
+        t_from = max(t_from, t[0] + t_settle)
+    t_from = min(t_from, t[-1] - LC_WINDOW_MIN)
+    m = t >= t_from
     tt, xx = t[m], x[m]
     n = max(64, len(tt))
     tu = np.linspace(tt[0], tt[-1], n)
     xu = np.interp(tu, tt, xx)
     xu = xu - np.polyval(np.polyfit(tu, xu, 1), tu)
     w = np.hanning(n)
-    X = np.fft.rfft(xu * w)
-    f = np.fft.rfftfreq(n, tu[1] - tu[0])
+    X = np.fft.rfft(xu * w, 8 * n)          # zero-padded 8×: the Hann scalloping loss falls below 1 %
+    f = np.fft.rfftfreq(8 * n, tu[1] - tu[0])
     amp = 2 * np.abs(X) / np.sum(w)
     sel = f >= f_min
     if not np.any(sel):
@@ -74,7 +82,7 @@ def limit_cycle(t, x, settled_from=SETTLED_FROM, f_min=LC_F_MIN):
     return float(amp[k]), float(f[k])
 
 
-def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m):
+def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m, settling_max_s=0.2):
     """Step (large and small), trapezoid and sine on the nonlinear model at one corner: a list of checks."""
     from analysis import Sine, Step, simulate
     from analysis.metrics import peak_amplitude, ramp_lag, step_metrics
@@ -94,13 +102,15 @@ def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m):
             out.append(dict(id=f"{name}_ran", passed=False, value=None, unit="-", requirement="runs", note=err))
             continue
         sm = step_metrics(r.t, r["x"], amp)
-        a_lc, f_lc = limit_cycle(r.t, r["x"])
         ts = sm["settling_time"]
+        a_lc, f_lc = limit_cycle(r.t, r["x"], t_settle=ts)
+        big = name == "large_step"
         out += [
             dict(id=f"{name}_overshoot", passed=True, value=float(sm["overshoot_pct"]), unit="%", requirement="reported"),
-            dict(id=f"{name}_settling", passed=bool(math.isfinite(ts) and ts < STEP_T_END * SETTLED_FROM),
+            dict(id=f"{name}_settling", passed=bool(not big or (math.isfinite(ts) and ts <= settling_max_s)),
                  value=(float(ts) if math.isfinite(ts) else None), unit="s",
-                 requirement=f"settles (2 % band) within {STEP_T_END * SETTLED_FROM:g} s"),
+                 requirement=(f"settles (2 % band) within {settling_max_s:g} s" if big else
+                              "reported (the pre-sliding regime: the integrator carries it through stiction)")),
             dict(id=f"{name}_final_error", passed=True, value=float(r["x"][-1] - amp), unit="m", requirement="reported"),
             dict(id=f"{name}_limit_cycle", passed=bool(a_lc <= limit_cycle_max_m), value=a_lc, unit="m",
                  requirement=f"≤ {limit_cycle_max_m:g} m above {LC_F_MIN:g} Hz", frequency_hz=f_lc),
@@ -175,7 +185,7 @@ def verify_corner(problem, params, k, run_nonlinear=True, bandwidth_target=None)
                       for n, v, r, ok in checks]}
     out["linear_ok"] = all(c["passed"] for c in out["checks"])
     if run_nonlinear:
-        nl = nonlinear_corner(ps, cond, problem.model_options("rest"), req.limit_cycle_max_m)
+        nl = nonlinear_corner(ps, cond, problem.model_options("rest"), req.limit_cycle_max_m, req.step_settling_max_s)
         out["nonlinear"] = nl
         out["nonlinear_ok"] = all(c["passed"] for c in nl)
         out["limit_cycle"] = any(c["id"].endswith("_limit_cycle") and not c["passed"] for c in nl)

@@ -1,4 +1,4 @@
-"""``ehsa size``: optimal sizing with Ipopt, verified by the nonlinear model."""
+"""``ehsa size``: optimal sizing with Ipopt over the envelope, verified by the nonlinear model at every corner."""
 from __future__ import annotations
 
 import json
@@ -10,83 +10,146 @@ import numpy as np
 from .progress import message
 
 
-EXAMPLES = ['ehsa size --objective mass --no-nonlinear', 'ehsa size --objective mass --pareto 10,20,30,38']   # shown by --help
+EXAMPLES = ['ehsa size --no-nonlinear', 'ehsa size --refine 3 --out out/size',
+            'ehsa size --single-point --objective mass --pareto 10,20,30,38',
+            'ehsa bode --params out/size/design_params.json --temperature -20']   # shown by --help
 
 
 def add_parser(sub):
-    p = sub.add_parser("size", help="size bore, rod, stroke and springs with Ipopt; verify the optimum")
+    p = sub.add_parser("size", help="size bore, rod, stroke, springs, nozzle and PI with Ipopt over the envelope; "
+                                    "verify the optimum at every corner")
     p.add_argument("--requirements", default=None, metavar="FILE",
-                   help="requirements TOML (default: the thesis's requirements table, design/requirements_default.toml)")
+                   help="requirements TOML (default: the thesis's requirements table and envelope, "
+                        "design/requirements_default.toml)")
     p.add_argument("--objective", choices=["mass", "volume", "bandwidth"], default="mass")
-    p.add_argument("--springs", choices=["opposed", "caged"], default="opposed")
+    p.add_argument("--springs", choices=["caged", "opposed"], default="caged",
+                   help="centring springs (default caged: the model's default and the thesis design's)")
+    p.add_argument("--single-point", action="store_true",
+                   help="size at the [operating_point] alone, ignoring the [envelope] corners")
+    p.add_argument("--refine", type=int, default=0, metavar="N",
+                   help="up to N rounds: add what the verification finds failing to the NLP and solve again")
     p.add_argument("--pareto", default=None, metavar="HZ,HZ,...",
-                   help="also sweep these bandwidth targets (mass/volume objective) and plot the front")
-    p.add_argument("--no-nonlinear", action="store_true", help="skip the nonlinear re-check (faster)")
+                   help="also sweep these bandwidth targets (imposed at every corner: the worst-corner bandwidth; "
+                        "mass/volume objective) and plot the front")
+    p.add_argument("--no-nonlinear", action="store_true", help="skip the nonlinear re-check (faster; not verified)")
     p.add_argument("--out", default="out/size", metavar="DIR")
     p.add_argument("--json", action="store_true")
     return p
 
 
-def _summary(problem, res, ver):
+def _corner_label(problem, k):
+    return None if k is None else f"{k + 1}: {problem.corners[k].label}"
+
+
+def _summary(problem, res, ver, rounds=()):
+    from design.report import corner_row
+    req = problem.req
     active = [c for c in res.constraints if c["active"]]
+    table = []
+    for c in ver["corners"]:
+        row = corner_row(c, req.regimes_bandwidth, req.regimes_margins)
+        row["label"] = c["corner"]["label"]
+        table.append(row)
     return {"status": res.status, "success": res.success, "iterations": res.iterations, "objective": res.objective,
-            "objective_value": res.objective_value, "design": res.design,
+            "objective_value": res.objective_value, "design": res.design, "n_corners": len(problem.corners),
+            "corners": [c.to_dict() for c in problem.corners],
+            "regimes_bandwidth": list(req.regimes_bandwidth), "regimes_margins": list(req.regimes_margins),
+            "springs": problem.springs,
             "bandwidth_hz": ver["bandwidth_hz"], "phase_margin_deg": ver["phase_margin_deg"],
             "gain_margin_db": ver["gain_margin_db"], "inlet_flow_lpm": ver["inlet_flow_lpm"],
             "stall_force_n": ver["stall_force_n"], "moving_mass_kg": res.aux["moving_mass_kg"],
             "envelope_volume_cm3": res.aux["envelope_volume_m3"] * 1e6, "verified": ver["verified"],
-            "active_constraints": [{"name": c["name"], "value": c["value"], "multiplier": c["multiplier"]}
-                                   for c in active],
-            "verification": ver, "solve_time_s": res.solve_time}
+            "active_constraints": [{"name": c["name"], "corner": c.get("corner"),
+                                    "corner_label": _corner_label(problem, c.get("corner")), "value": c["value"],
+                                    "multiplier": c["multiplier"]} for c in active],
+            "corner_table": table, "verification": ver, "solve_time_s": res.solve_time, "stats": res.stats,
+            "refine": list(rounds)}
 
 
 def _limiting(res, problem):
-    """Constraints violated at Ipopt's last iterate, worst first (what makes the problem infeasible)."""
+    """Constraints violated at Ipopt's last iterate, worst first, with their corners (what makes it infeasible)."""
     viol = []
     for c in res.constraints:
         v = max(c["lower"] - c["value"], c["value"] - c["upper"], 0.0)
         if v > 1e-6 * max(1.0, abs(c["lower"]) if np.isfinite(c["lower"]) else 1.0):
-            viol.append((v / max(1e-12, abs(c["lower"]) if np.isfinite(c["lower"]) and c["lower"] else
-                             abs(c["upper"]) if np.isfinite(c["upper"]) and c["upper"] else 1.0), c["name"]))
-    return [n for _, n in sorted(viol, reverse=True)]
+            ref = (abs(c["lower"]) if np.isfinite(c["lower"]) and c["lower"] else
+                   abs(c["upper"]) if np.isfinite(c["upper"]) and c["upper"] else 1.0)
+            viol.append((v / max(1e-12, ref), c))
+    out = []
+    for _, c in sorted(viol, key=lambda t: -t[0]):
+        out.append({"name": c["name"], "constraint": c.get("constraint", c["name"]), "corner": c.get("corner"),
+                    "corner_label": _corner_label(problem, c.get("corner")), "value": c["value"],
+                    "lower": c["lower"], "upper": c["upper"]})
+    return out
+
+
+def _write_params(out: Path, design: dict):
+    """DIR/design_params.json: the optimum as a parameter-override file for ``--params`` (design variables only,
+    so every command still sets temperature and pressures itself)."""
+    from analysis.io import atomic_write_json
+    from ehsa_sym.parameters import ParameterSet
+    ParameterSet(design)                                  # every value inside the registry ranges
+    path = out / "design_params.json"
+    atomic_write_json(path, {k: float(v) for k, v in design.items()})
+    return path
 
 
 def run(args) -> int:
-    from design import SizingProblem, load_requirements, verify
-    from design.report import step_overlay, write_design_report
+    from design import load_requirements
+    from design.problem import SizingResult
+    from design.refine import size_and_verify
+    from design.report import corner_row, step_overlay, write_design_report
+    from design.verify import verify
+    if args.refine < 0:
+        raise ValueError(f"--refine = {args.refine} is invalid: give a number of rounds ≥ 0")
     req = load_requirements(args.requirements)
-    problem = SizingProblem(req, objective=args.objective, springs=args.springs)
-    message(f"solving ({args.objective}, {len(problem.names)} design variables) ...", args)
-    res = problem.solve()
+    if args.single_point:
+        req.corners = []
+    n_c = len(req.envelope())
+    message(f"solving ({args.objective}, {len(req.variables)} design variables, {n_c} corner(s), regimes "
+            f"{'/'.join(req.regimes())}) ...", args)
+    prog = None if getattr(args, "quiet", False) or args.json else (
+        lambda k, n, lab: print(f"  verifying corner {k + 1}/{n}: {lab}", file=sys.stderr, flush=True))
+    sv = size_and_verify(req, objective=args.objective, springs=args.springs, refine=args.refine,
+                         run_nonlinear=not args.no_nonlinear, progress=prog)
+    problem, res, ver = sv["problem"], sv["result"], sv["verification"]
     out = Path(args.out)
     if not res.success:
         lim = _limiting(res, problem)
+        names = [f"{c['constraint']} at {c['corner_label']}" if c["corner"] is not None else c["constraint"]
+                 for c in lim]
+        seen = []
+        for n in names:
+            if n not in seen:
+                seen.append(n)
         msg = (f"no feasible design: Ipopt {res.status} after {res.iterations} iterations; limiting constraint(s): "
-               f"{', '.join(lim[:4]) if lim else 'not identified'}")
+               f"{', '.join(seen[:6]) if seen else 'not identified'}")
         if args.json:
             print(json.dumps({"status": res.status, "success": False, "iterations": res.iterations,
-                              "limiting_constraints": lim, "design": res.design, "verified": False}))
+                              "limiting_constraints": lim, "design": res.design, "verified": False}, default=float))
         print(f"ehsa: {msg}", file=sys.stderr)
         return 1
-    message("verifying with the analysis code and the nonlinear model ...", args)
-    ver = verify(problem, res, run_nonlinear=not args.no_nonlinear)
-    summary = _summary(problem, res, ver)
+    summary = _summary(problem, res, ver, sv["rounds"])
+    summary["why_not_verified"] = sv["why_not"]
     # the thesis design, through the same verification
     thesis = problem.params_of(np.ones(len(problem.names)))
-    from design.problem import SizingResult
-    tres = SizingResult(status="thesis", success=True, iterations=0, objective=args.objective, objective_value=float("nan"),
-                        design={n: thesis[n] for n in problem.names}, params=thesis,
+    tres = SizingResult(status="thesis", success=True, iterations=0, objective=args.objective,
+                        objective_value=float("nan"), design={n: thesis[n] for n in problem.names}, params=thesis,
                         aux={"bandwidth_target_hz": req.bandwidth_hz})
+    message("verifying the thesis design the same way ...", args)
     tver = verify(problem, tres, run_nonlinear=not args.no_nonlinear)
     m_th = problem.report_fn(problem.initial_guess())
-    thesis_summary = {"design": tres.design, "bandwidth_hz": tver["bandwidth_hz"], "phase_margin_deg": tver["phase_margin_deg"],
-                      "gain_margin_db": tver["gain_margin_db"], "inlet_flow_lpm": tver["inlet_flow_lpm"],
-                      "stall_force_n": tver["stall_force_n"], "moving_mass_kg": float(m_th[0]),
-                      "envelope_volume_cm3": float(m_th[1]) * 1e6, "nonlinear": tver["nonlinear"],
-                      "verified_against_requirements": tver["verified"]}
+    thesis_summary = {"design": tres.design, "bandwidth_hz": tver["bandwidth_hz"],
+                      "phase_margin_deg": tver["phase_margin_deg"], "gain_margin_db": tver["gain_margin_db"],
+                      "inlet_flow_lpm": tver["inlet_flow_lpm"], "stall_force_n": tver["stall_force_n"],
+                      "moving_mass_kg": float(m_th[0]), "envelope_volume_cm3": float(m_th[1]) * 1e6,
+                      "corner_table": [dict(corner_row(c, req.regimes_bandwidth, req.regimes_margins),
+                                            label=c["corner"]["label"]) for c in tver["corners"]],
+                      "worst": tver["worst"], "verified_against_requirements": tver["verified"]}
     figs = []
-    opts = dict(include_load=req.include_load, springs=args.springs)
-    step_overlay(thesis, res.params, out / "step_thesis_vs_optimum.png", model_options=opts)
+    k_cold = problem.key_corners()[0]
+    step_overlay(thesis, res.params, out / "step_thesis_vs_optimum.png", model_options=problem.model_options("rest"),
+                 conditions=problem.corner_conditions[k_cold])
     figs.append("step_thesis_vs_optimum.png")
     if args.pareto:
         from design.pareto import pareto_front, plot_front
@@ -102,19 +165,48 @@ def run(args) -> int:
         figs.append("pareto.png")
         summary["pareto"] = front
     write_design_report(out, summary, thesis_summary, figs)
+    ppath = _write_params(out, res.design)
     from analysis.io import atomic_write_json
     summary["thesis"] = thesis_summary
+    summary["design_params_file"] = str(ppath)
     atomic_write_json(out / "size.json", json.loads(json.dumps(summary, default=float)))
     if args.json:
         print(json.dumps(summary, default=float))
     else:
-        print(f"status      {res.status} ({res.iterations} iterations, {res.solve_time:.2f} s)")
+        st = res.stats
+        print(f"status      {res.status} ({res.iterations} Ipopt iterations, {res.solve_time:.2f} s; "
+              f"{len(problem.corners)} corner(s) × regimes {'/'.join(problem.regimes)}; "
+              f"{st.get('model_evaluations', {}).get('nlp_jac_g', 0)} constraint-Jacobian evaluations)")
         for k, v in res.design.items():
             print(f"  {k:<10} {v:.6g}   (thesis {thesis[k]:.6g})")
-        print(f"bandwidth   {ver['bandwidth_hz']:.2f} Hz, phase margin {ver['phase_margin_deg']:.1f}°, "
-              f"gain margin {ver['gain_margin_db']:.1f} dB, inlet flow {ver['inlet_flow_lpm']:.3f} l/min")
+        print(f"moving mass {res.aux['moving_mass_kg'] * 1e3:.3f} g (thesis {float(m_th[0]) * 1e3:.3f} g)")
+        print("per corner (thesis / optimum):")
+        hdr = f"  {'corner':<28}{'BW Hz':>15}{'PM °':>13}{'GM dB':>13}{'Q l/min':>15}{'F_st N':>13}" \
+              f"{'OS %':>13}{'t_s ms':>13}{'LC':>8}"
+        print(hdr)
+
+        def f(v, spec):
+            return "—" if v is None else (("y" if v else "n") if isinstance(v, bool) else format(v, spec))
+        for k, row in enumerate(summary["corner_table"]):
+            th = thesis_summary["corner_table"][k]
+            cells = "".join(f"{f(th[key], sp) + '/' + f(row[key], sp):>{w}}" for key, sp, w in
+                            (("bandwidth_hz", ".0f", 15), ("phase_margin_deg", ".1f", 13), ("gain_margin_db", ".1f", 13),
+                             ("inlet_flow_lpm", ".3f", 15), ("stall_force_n", ".0f", 13), ("overshoot_pct", ".1f", 13),
+                             ("settling_ms", ".1f", 13), ("limit_cycle", "", 8)))
+            print(f"  {str(k + 1) + ': ' + row['label']:<28}{cells}")
+        print("worst corner of each requirement (optimum):")
+        for name, w in ver["worst"].items():
+            print(f"  {name:<28} {w['value']:.4g} at {w['corner'] + 1}: {w['label']}"
+                  f"{'' if w['passed'] else '   FAIL'}")
         print("active constraints:")
         for c in summary["active_constraints"]:
-            print(f"  {c['name']:<22} multiplier {c['multiplier']:.4g}")
-        print(f"verified    {'yes' if ver['verified'] else 'NO'}; report: {out / 'design_report.md'}")
+            print(f"  {c['name']:<30} multiplier {c['multiplier']:.4g}")
+        for r in sv["rounds"]:
+            print(f"refine round {r['round']}: {r['action']}")
+        if not ver["verified"]:
+            reasons = sv["why_not"] or [x["name"] for x in ver["failing"]]
+            print("not verified: " + ("nonlinear re-check skipped (--no-nonlinear)" if args.no_nonlinear and not
+                                      ver["failing"] else "; ".join(reasons[:8])))
+        print(f"verified    {'yes' if ver['verified'] else 'NO'}; report: {out / 'design_report.md'}; "
+              f"parameters: {ppath}")
     return 0 if ver["verified"] else 1
