@@ -366,7 +366,8 @@ class OptimalPI:
 
     def __init__(self, conditions=None, params=None, model_options=None, phase_margin_deg=None,
                  gain_margin_db=None, robust=False, kp_bounds=(1.0, 1000.0), ki_bounds=(0.01, 1e4),
-                 pole_margin=None, bw_grid=LOW_GRID + BW_GRID, hessian="exact"):
+                 pole_margin=None, bw_grid=LOW_GRID + BW_GRID, hessian="exact", corners=None, regimes=None,
+                 bandwidth_regimes=None):
         phase_margin_deg, gain_margin_db, pole_margin = _margins(phase_margin_deg, gain_margin_db, pole_margin)
         if not (math.isfinite(phase_margin_deg) and 0 <= phase_margin_deg < 90):
             raise ValueError(f"phase margin {phase_margin_deg:g}° is outside the valid range [0, 90)")
@@ -391,9 +392,31 @@ class OptimalPI:
         self.mc = mc
         self.lin_c = SizingProblem._lin_fn(mc, "x_set_c0", "x")
         self.lin_o = SizingProblem._lin_fn(mo, "v_err_in", "v_fb")
-        self.scenarios = [("nominal", self.base)]
+        # scenarios: (name, parameters, closed-loop model, open-loop model, bandwidth imposed there)
+        self.scenarios = [("nominal", self.base, mc, mo, True)]
         if robust:
-            self.scenarios.append(("large_amplitude", _large_amplitude(self.base)))
+            self.scenarios.append(("large_amplitude", _large_amplitude(self.base), mc, mo, False))
+        # the envelope (issue 11): margins and bandwidth at every corner and regime, so the bandwidth maximised
+        # is the worst corner's and regime's; the pole-margin eigenpair stays on the nominal scenario (the
+        # other scenarios' poles are re-checked after the solve, :meth:`solve` reports them)
+        self.corners = list(corners or [])
+        self.regimes = list(regimes or (["rest"] if not corners else ["rest", "sliding"]))
+        for rg in self.regimes:
+            if rg not in ("rest", "sliding"):
+                raise ValueError(f"regime {rg!r} is unknown; valid: rest, sliding")
+        for c in self.corners:
+            for rg in self.regimes:
+                o = dict(self.opts, **({"friction_law": "viscous"} if rg == "sliding" else {}))
+                mcs = get_model(drive="closed", fluid=c.fluid, **o)
+                mos = get_model(drive="open", fluid=c.fluid, **o)
+                lab = f"{c.fluid.replace('MIL-PRF-', '')} {c.temperature - 273.15:+.0f} °C " \
+                      f"{c.supply_pressure / 1e6:g}/{c.return_pressure / 1e6:g} MPa {rg}"
+                bw_here = bandwidth_regimes is None or rg in bandwidth_regimes
+                self.scenarios.append((lab, c.apply(ParameterSet() if params is None else params), mcs, mos, bw_here))
+        if "sliding" in self.regimes and not self.corners:
+            o = dict(self.opts, friction_law="viscous")
+            self.scenarios.append(("nominal sliding", self.base, get_model(drive="closed", fluid=fl, **o),
+                                   get_model(drive="open", fluid=fl, **o), True))
         self.ns = len(self.scenarios)
         lin_states = linear_state_names(mc)
         self.n = len(lin_states)
@@ -401,14 +424,14 @@ class OptimalPI:
         self.i_va = lin_states.index("s_va")
         # equilibria: independent of K_p, K_i (e = 0 at the centred point), solved once
         self.w = []
-        for _, ps in self.scenarios:
-            x0, z0 = equilibrium(mc, ps, mc.input_vector())
+        for _, ps, mcs, _, _ in self.scenarios:
+            x0, z0 = equilibrium(mcs, ps, mcs.input_vector())
             self.w.append(np.concatenate([x0, z0]))
         k = ca.MX.sym("k", 2)
-        ip, ii = mc.param_names.index("K_p"), mc.param_names.index("K_i")
         self._p = []
-        for _, ps in self.scenarios:
-            pv = [ca.MX(v) for v in mc.parameter_vector(ps)]
+        for _, ps, mcs, _, _ in self.scenarios:
+            ip, ii = mcs.param_names.index("K_p"), mcs.param_names.index("K_i")
+            pv = [ca.MX(v) for v in mcs.parameter_vector(ps)]
             pv[ip], pv[ii] = k[0] * _KP_S, k[1] * _KI_S
             self._p.append(ca.vertcat(*pv))
         self._k = k
@@ -432,9 +455,9 @@ class OptimalPI:
             names.append(name)
 
         extra = []
-        for s, (sname, _) in enumerate(self.scenarios):
+        for s, (sname, _, mcs, mos, bw_here) in enumerate(self.scenarios):
             p, w = self._p[s], ca.DM(self.w[s])
-            Ao, Bo, Co, Do = self.lin_o(w, p)
+            Ao, Bo, Co, Do = SizingProblem._lin_fn(mos, "v_err_in", "v_fb")(w, p)
             re_c, im_c = freq_response(Ao, Bo, Co, Do, wc[s] * _W_UNIT)
             add(re_c * re_c + im_c * im_c, 1.0, 1.0, f"{sname}:gain_crossover")
             add(im_c, -ca.inf, 0.0, f"{sname}:crossover_phase_quadrant")
@@ -443,12 +466,13 @@ class OptimalPI:
             add(im_p, 0.0, 0.0, f"{sname}:phase_crossover")
             add(re_p, -10 ** (-self.gm / 20), -1e-6, f"{sname}:gain_margin")
             add(w180[s] - 1.05 * wc[s], 0.0, ca.inf, f"{sname}:crossover_order")
-            if s == 0:
-                Ac, Bc, Cc, Dc = self.lin_c(w, p)
+            if bw_here:
+                Ac, Bc, Cc, Dc = SizingProblem._lin_fn(mcs, "x_set_c0", "x")(w, p)
                 T0 = Dc - ca.mtimes(Cc, ca.solve(Ac, Bc, "lapacklu", {}))
                 for sk in self.bw_grid:
                     re, im = freq_response(Ac, Bc, Cc, Dc, _W_UNIT * fbw * sk)
-                    add((re * re + im * im) / (T0 * T0), 0.5, ca.inf, f"bandwidth_{sk:g}")
+                    add((re * re + im * im) / (T0 * T0), 0.5, ca.inf, f"{sname}:bandwidth_{sk:g}")
+            if s == 0:
                 if with_pole:
                     lam = ca.MX.sym("lam")
                     vec = ca.MX.sym("vec", n)
@@ -472,8 +496,12 @@ class OptimalPI:
 
     def _x0(self, kp, ki, with_pole):
         fc, f180 = [], []
-        for _, ps in self.scenarios:
-            m = margins.analyse(open_loop(self.conditions, with_gains(ps, kp, ki), model_options=self.opts), loop=True)
+        for _, ps, mcs, mos, _ in self.scenarios:
+            A, B, C, D = (np.array(ca.DM(M)) for M in SizingProblem._lin_fn(mos, "v_err_in", "v_fb")(
+                ca.DM(self.w[len(fc)]), mos.parameter_vector(with_gains(ps, kp, ki))))
+            from .problem import _crossovers
+            f_c, f_180 = _crossovers(A, B, C, D)
+            m = type("M", (), {"gain_crossover_hz": f_c, "phase_crossover_hz": f_180})
             fc.append((m.gain_crossover_hz or 30.0) / 100.0)
             f180.append((m.phase_crossover_hz or 300.0) / 100.0)
         mc = margins.analyse(closed_loop(self.conditions, with_gains(self.base, kp, ki), model_options=self.opts),
@@ -567,6 +595,15 @@ class OptimalPI:
                     "constraints": {"phase_margin_deg": self.pm, "gain_margin_db": self.gm,
                                     "pole_margin_per_s": self.pole_margin}})
         out["success"] = all(s["success"] for s in stages)
+        kp, ki = out["K_p"], out["K_i"]
+        out["scenarios"] = []
+        for (name, ps, mcs, mos, _), w in zip(self.scenarios, self.w):
+            A = np.array(ca.DM(SizingProblem._lin_fn(mcs, "x_set_c0", "x")(
+                ca.DM(w), mcs.parameter_vector(with_gains(ps, kp, ki)))[0]))
+            names = linear_state_names(mcs)
+            keep = [i for i, n in enumerate(names) if n != "s_va"]
+            out["scenarios"].append({"name": name, "max_pole_real": float(np.max(np.linalg.eigvals(
+                A[np.ix_(keep, keep)]).real))})
         return out
 
 
@@ -619,12 +656,14 @@ class PITuningResult:
                 "ziegler_nichols_large_amplitude": (None if self.zn_large_amplitude is None
                                                     else self.zn_large_amplitude.to_dict()),
                 "optimisation": self.optimisation, "optimisation_robust": self.optimisation_robust,
+                "optimisation_envelope": getattr(self, "optimisation_envelope", None),
                 "candidates": self.candidates, "conditions": self.conditions, "model_options": self.model_options,
                 "files": list(self.files), "wall_time_s": self.wall_time_s}
 
 
 def tune_pi(conditions=None, params=None, model_options=None, nonlinear_zn=True, robust=True, steps=True,
-            out_dir=None, phase_margin_deg=None, gain_margin_db=None, pole_margin=None) -> PITuningResult:
+            out_dir=None, phase_margin_deg=None, gain_margin_db=None, pole_margin=None, envelope=None,
+            regimes=None, bandwidth_regimes=None) -> PITuningResult:
     """The whole item: ZN (linear; optionally nonlinear), optimised PI (and a robust variant), the
     analysis-code figures of every candidate, nonlinear 1.5 mm steps and (with ``out_dir``) one plot.
     Margins default to the shipped requirements (``design/requirements_default.toml``)."""
@@ -643,12 +682,21 @@ def tune_pi(conditions=None, params=None, model_options=None, nonlinear_zn=True,
     if robust:
         opt_r = OptimalPI(conditions, base, opts, phase_margin_deg, gain_margin_db, robust=True,
                           pole_margin=pole_margin).solve(kp_print, ki_print)
+    opt_env = None
+    if envelope:
+        # issue 11: the max-bandwidth PI against the worst corner and regime of the envelope (margins and
+        # bandwidth at every corner × regime; the bandwidth maximised is the smallest of them)
+        opt_env = OptimalPI(conditions, params, opts, phase_margin_deg, gain_margin_db, pole_margin=pole_margin,
+                            corners=[c.conditions() for c in envelope], regimes=regimes,
+                            bandwidth_regimes=bandwidth_regimes).solve(kp_print, ki_print)
     cands = [("printed (thesis)", kp_print, ki_print), ("Ziegler–Nichols (linear)", zn.kp, zn.ki)]
     if zn_nl is not None:
         cands.append((f"Ziegler–Nichols (nonlinear {STEP_AMPLITUDE * 1e3:g} mm step)", zn_nl.kp, zn_nl.ki))
     cands.append(("optimised (max bandwidth)", opt["K_p"], opt["K_i"]))
     if opt_r is not None:
         cands.append(("optimised robust (margins also at large amplitude)", opt_r["K_p"], opt_r["K_i"]))
+    if opt_env is not None:
+        cands.append(("optimised over the envelope (worst corner and regime)", opt_env["K_p"], opt_env["K_i"]))
     rows, sims = [], []
     for name, kp, ki in cands:
         row = {"name": name, **evaluate_pi(kp, ki, conditions, base, opts, large_amplitude=True)}
@@ -663,15 +711,30 @@ def tune_pi(conditions=None, params=None, model_options=None, nonlinear_zn=True,
                 sims.append((name, res))
             except Exception as exc:  # a failed run is reported, not hidden
                 row["step"] = {"error": str(exc).splitlines()[0]}
+        if name.startswith("optimised over the envelope") and steps:
+            # the nonlinear large-step check at the envelope's extreme corners (most and least viscous)
+            from ehsa_sym.fluid import kinematic_viscosity
+            nu = [float(kinematic_viscosity(c.fluid, c.temperature)) for c in envelope]
+            ends = sorted({int(np.argmax(nu)), int(np.argmin(nu))})
+            row["envelope_steps"] = []
+            for j in ends:
+                c = envelope[j]
+                try:
+                    _, m = step_response(kp, ki, c.conditions(), params, opts)
+                except Exception as exc:
+                    m = {"error": str(exc).splitlines()[0]}
+                row["envelope_steps"].append({"corner": c.label, **m})
         rows.append(row)
     files = []
     if out_dir is not None and sims:
         files = _plot(sims, rows, out_dir, ", ".join(f"{k}={v}" for k, v in opts.items()))
     cond = {"fluid": conditions.fluid, "temperature_k": base["T"], "supply_pressure_pa": base["p_s"],
             "return_pressure_pa": base["p_r"]}
-    return PITuningResult(zn=zn, zn_nonlinear=zn_nl, zn_large_amplitude=zn_la, optimisation=opt,
-                          optimisation_robust=opt_r, candidates=rows, conditions=cond, model_options=opts,
-                          files=files, wall_time_s=time.perf_counter() - t_start)
+    res = PITuningResult(zn=zn, zn_nonlinear=zn_nl, zn_large_amplitude=zn_la, optimisation=opt,
+                         optimisation_robust=opt_r, candidates=rows, conditions=cond, model_options=opts,
+                         files=files, wall_time_s=time.perf_counter() - t_start)
+    res.optimisation_envelope = opt_env
+    return res
 
 
 def _plot(sims, rows, out_dir, title=""):

@@ -10,7 +10,8 @@ NLP and solves again, until it verifies, a round adds nothing new, or the rounds
   the gain-margin requirement is raised by ``GM_STEP_DB`` at every corner (more gain margin leaves more room
   before the loop gain times the describing function of the friction/saturation reaches −1);
 * a 1.5 mm step that does not settle in time (its last 2 % is the hold of the caged springs and the seal,
-  removed by the integrator): when K_i is a design variable, the integral-time limit is halved;
+  removed by the integrator): when K_i is a design variable, the integral-time limit is halved (once: a step
+  that stays slow then is limited by the flow, which the linear NLP does not model);
 * anything else (a margin the NLP imposed but the analysis code measures at another crossing, a large step
   that does not settle — a large-signal rate limit —, a force within tolerance) cannot be added: it is
   reported with the reason, and the optimum stays unverified.
@@ -54,7 +55,7 @@ def _actions(problem, result, ver, extra, req):
                 continue
             if nl["id"].endswith("_limit_cycle"):
                 lc = True
-            elif nl["id"] == "large_step_settling" and "K_i" in problem.names:
+            elif nl["id"] == "large_step_settling" and "K_i" in problem.names and not getattr(req, "_ti_halved", False):
                 slow = True
             elif nl["id"].endswith("_ran"):
                 unfixable.append(f"{nl['id']}@{k + 1}: the nonlinear run failed ({nl.get('note', '')})")
@@ -71,6 +72,7 @@ def _actions(problem, result, ver, extra, req):
         actions.append(f"limit cycle: gain margin raised to {req2.gain_margin_db:g} dB at every corner")
     if slow:
         req2.integral_time_max_s = req.integral_time_max_s / 2
+        req2._ti_halved = True      # once: a step that stays slow is rate-limited, not integral-limited
         actions.append(f"large step too slow: integral time limited to {req2.integral_time_max_s:g} s")
     return extra, req2, actions, unfixable
 

@@ -26,7 +26,7 @@ from ehsa_sym import actuator
 TOL = dict(bandwidth_rel=0.01, margin_deg=0.5, margin_db=0.1, flow_rel=0.005, force_rel=0.01)
 SMALL_STEP = 0.05e-3          # m: ≈ 0.05 V of set-point amplitude — the pre-sliding/sliding boundary cases
 LARGE_STEP = 1.5e-3           # m: the thesis's step (§3.1.4)
-STEP_T_END = 0.5              # s
+STEP_T_END = 0.6              # s
 SETTLED_FROM = 0.5            # fraction of the run after which the response is taken as settled (at the earliest)
 LC_WINDOW_MIN = 0.15          # s: the shortest settled window analysed
 LC_F_MIN = 10.0               # Hz: spectral components below this are drift (integrator creep), not a cycle
@@ -64,7 +64,7 @@ def limit_cycle(t, x, settled_from=SETTLED_FROM, f_min=LC_F_MIN, t_settle=None):
     t_from = t[0] + settled_from * (t[-1] - t[0])
     if t_settle is not None and math.isfinite(t_settle):
         t_from = max(t_from, t[0] + t_settle)
-    t_from = min(t_from, t[-1] - LC_WINDOW_MIN)
+    t_from = min(t_from, t[-1] - LC_WINDOW_MIN)     # not settled in time: the window holds part of the transient
     m = t >= t_from
     tt, xx = t[m], x[m]
     n = max(64, len(tt))
@@ -113,7 +113,10 @@ def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m, settl
                               "reported (the pre-sliding regime: the integrator carries it through stiction)")),
             dict(id=f"{name}_final_error", passed=True, value=float(r["x"][-1] - amp), unit="m", requirement="reported"),
             dict(id=f"{name}_limit_cycle", passed=bool(a_lc <= limit_cycle_max_m), value=a_lc, unit="m",
-                 requirement=f"≤ {limit_cycle_max_m:g} m above {LC_F_MIN:g} Hz", frequency_hz=f_lc),
+                 requirement=f"≤ {limit_cycle_max_m:g} m above {LC_F_MIN:g} Hz", frequency_hz=f_lc,
+                 note=("" if math.isfinite(ts) and ts <= STEP_T_END - LC_WINDOW_MIN else
+                       f"not settled by {STEP_T_END - LC_WINDOW_MIN:g} s: the last {LC_WINDOW_MIN:g} s analysed "
+                       f"hold part of the transient")),
         ]
     t_ramp = 0.04
     r, err = run(Trapezoid(-2e-3, t_ramp, 0.1, t0=0.01), 0.25, 1e-5, "trapezoid -2 mm")

@@ -8,7 +8,7 @@ from pathlib import Path
 from .common import add_condition_args, add_load_arg, conditions_from, finite, params_from
 
 
-EXAMPLES = ['ehsa tune-pi --json']   # shown by --help
+EXAMPLES = ['ehsa tune-pi --json', 'ehsa tune-pi --envelope --quick']   # shown by --help
 
 
 def add_parser(sub):
@@ -22,6 +22,10 @@ def add_parser(sub):
                    help="skip the nonlinear ZN bisection and the step simulations (linear results only)")
     p.add_argument("--no-robust", action="store_true",
                    help="skip the robust variant (margins also on the large-amplitude linearisation)")
+    p.add_argument("--envelope", action="store_true",
+                   help="also tune the max-bandwidth PI against the worst corner and regime of the requirements' "
+                        "[envelope] and [regimes] (margins and bandwidth at every corner), with its 1.5 mm step at "
+                        "the coldest and hottest corner")
     add_load_arg(p)
     add_condition_args(p)
     p.add_argument("--out", default="out/tune_pi", metavar="DIR")
@@ -50,7 +54,10 @@ def run(args) -> int:
     opts = {"include_load": bool(req.include_load) and not args.no_load}
     res = tune_pi(cond, params, opts, nonlinear_zn=not args.quick, robust=not args.no_robust, steps=not args.quick,
                   out_dir=None if args.quick else out, phase_margin_deg=req.phase_margin_deg,
-                  gain_margin_db=req.gain_margin_db, pole_margin=pole_margin)
+                  gain_margin_db=req.gain_margin_db, pole_margin=pole_margin,
+                  envelope=req.envelope() if args.envelope else None,
+                  regimes=req.regimes() if args.envelope else None,
+                  bandwidth_regimes=req.regimes_bandwidth if args.envelope else None)
     d = res.to_dict()
     path = out / "pi_tuning.json"
     d["files"] = list(d["files"]) + [str(path)]
@@ -70,6 +77,19 @@ def run(args) -> int:
     print(f"optimised PI (max bandwidth, PM ≥ {req.phase_margin_deg:g}°, GM ≥ {req.gain_margin_db:g} dB, poles < "
           f"−{pole_margin:g} 1/s): {o['status']}, {o['iterations']} iterations, K_p = {o['K_p']:.5g}, "
           f"K_i = {o['K_i']:.5g} 1/s; active: {', '.join(a['name'] for a in o['active_constraints'])}")
+    oe = d.get("optimisation_envelope")
+    if oe:
+        worst = max(oe["scenarios"], key=lambda s: s["max_pole_real"])
+        print(f"optimised PI over the envelope ({len(oe['scenarios'])} corner × regime scenarios, bandwidth of the worst "
+              f"one maximised): {oe['status']}, {oe['iterations']} iterations, K_p = {oe['K_p']:.5g}, K_i = {oe['K_i']:.5g} "
+              f"1/s, worst-scenario bandwidth {oe['bandwidth_hz_nlp']:.4g} Hz; slowest pole {worst['max_pole_real']:.3g} "
+              f"1/s at {worst['name']}; active: {', '.join(a['name'] for a in oe['active_constraints'])}")
+        for c in d["candidates"]:
+            for st in c.get("envelope_steps", []):
+                ts = st.get("settling_time_s")
+                print(f"  1.5 mm step at {st['corner']}: overshoot {_fmt(st.get('overshoot_pct'), '.1f')} %, settling "
+                      f"{_fmt(None if ts is None else ts * 1e3, '.1f')} ms, residual oscillation "
+                      f"{_fmt(None if 'residual_oscillation_m' not in st else st['residual_oscillation_m'] * 1e6, '.2f')} µm")
     print(f"{'candidate':<52}{'K_p':>9}{'K_i':>10}{'PM°':>7}{'GM dB':>7}{'BW Hz':>8}{'max Re':>9}"
           f"{'OS %':>7}{'t_s ms':>8}{'LC µm':>7}")
     for c in d["candidates"]:

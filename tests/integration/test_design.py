@@ -12,7 +12,10 @@ from design import SizingProblem, load_requirements, pareto_front, verify
 
 @pytest.fixture(scope="module")
 def req():
-    return load_requirements()
+    """The shipped requirements at the nominal operating point alone (the envelope: test_design_envelope.py)."""
+    r = load_requirements()
+    r.corners = []
+    return r
 
 
 @pytest.fixture(scope="module")
