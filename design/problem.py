@@ -521,13 +521,14 @@ class SizingProblem:
         x0 = np.zeros(self.nx)
         x0[self.blocks["d"]] = dvec
         self.init_notes = []
+        prev = {}
         for k, corner in enumerate(self.corners):
             ps = self.corner_params(dvec, k)
             w_rest = None
             for rg in self.eq_regimes:
                 mc, mo = self.models(corner.fluid, rg)
-                xe, ze = equilibrium(mc, ps, mc.input_vector())
-                w = np.concatenate([xe, ze])
+                w = self._equilibrium(mc, ps, prev.get((corner.fluid, rg), prev.get(rg)), self.corner_base[k])
+                prev[(corner.fluid, rg)] = prev[rg] = w
                 x0[self.blocks[f"w_{rg}_{k}"]] = w
                 if rg == "rest":
                     w_rest = w
@@ -556,6 +557,32 @@ class SizingProblem:
             x0[self.blocks[f"wb_{k}"]] = self._blocked_state(w_rest, ps, mc_r)
         x0[self.blocks["fbw"]] = self.req.bandwidth_hz / 100.0
         return x0
+
+    def _equilibrium(self, mc, ps, start=None, alt=None):
+        """The centred equilibrium by :func:`analysis.simulation.equilibrium`; where that rejects every candidate
+        (it happens at a few grid corners), Newton on the same residual from the previous corner's equilibrium
+        in the same regime (same fluid if there is one: the state vectors of the fluids' models agree)."""
+        from analysis.simulation import SimulationError
+        try:
+            xe, ze = equilibrium(mc, ps, mc.input_vector())
+            return np.concatenate([xe, ze])
+        except SimulationError:
+            if start is None and alt is None:
+                raise
+        if start is None:           # the registry design's equilibrium at this corner as the start
+            xe, ze = equilibrium(mc, alt, mc.input_vector())
+            start = np.concatenate([xe, ze])
+        nx = mc.x.numel()
+        w = ca.SX.sym("w", nx + mc.z.numel())
+        ode, alg = mc.residual_function(steady=True)(w[:nx], w[nx:], mc.input_vector(), mc.parameter_vector(ps), 0)
+        rf = ca.rootfinder("eq", "newton", ca.Function("r", [w], [ca.vertcat(ode, alg)]),
+                           {"error_on_fail": True, "max_iter": 100})
+        self.init_notes.append("equilibrium by Newton from a neighbouring one")
+        w0 = np.array(rf(start)).ravel()
+        from analysis.simulation import _physical
+        if not _physical(mc, w0):
+            raise SimulationError("no physical equilibrium found (a chamber pressure ≤ 0)")
+        return w0
 
     def _blocked_state(self, w0, ps, mc=None):
         """Blocked-load static state at full jet-pipe deflection (Newton; a continuation in the deflection from
@@ -630,8 +657,12 @@ class SizingProblem:
             r1.corners = list(cs)
             extra = {i: self.extra_bandwidth[self.corners.index(c)] for i, c in enumerate(cs)
                      if c in self.corners and self.corners.index(c) in self.extra_bandwidth}
-            sub = SizingProblem(r1, params=self.params0, objective=self.objective, springs=self.springs,
-                                extra_bandwidth=extra, pole_constraint=self.pole_constraint)
+            # the stages find a feasible design at the fixed target (for the bandwidth objective: the mass
+            # optimum at req.bandwidth_hz, whose f_bw starts the last stage); the last stage has the objective
+            sub = SizingProblem(r1, params=self.params0, objective="mass" if self.objective == "bandwidth" else
+                                self.objective, springs=self.springs,
+                                extra_bandwidth={} if self.objective == "bandwidth" else extra,
+                                pole_constraint=self.pole_constraint)
             xs = None if d is None else sub.initial_guess(d)
             if xs is not None and fbw is not None:
                 xs[sub.blocks["fbw"]] = fbw
@@ -639,7 +670,7 @@ class SizingProblem:
             stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status))
             if rs.success:
                 d = rs.aux["x"][:nd]
-                fbw = rs.aux["x"][sub.blocks["fbw"]]
+                fbw = None if self.objective == "bandwidth" else rs.aux["x"][sub.blocks["fbw"]]
         xl = None if d is None else self.initial_guess(d)
         if xl is not None and fbw is not None:
             xl[self.blocks["fbw"]] = fbw

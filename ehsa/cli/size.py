@@ -59,6 +59,7 @@ def _summary(problem, res, ver, rounds=()):
             "gain_margin_db": ver["gain_margin_db"], "inlet_flow_lpm": ver["inlet_flow_lpm"],
             "stall_force_n": ver["stall_force_n"], "moving_mass_kg": res.aux["moving_mass_kg"],
             "envelope_volume_cm3": res.aux["envelope_volume_m3"] * 1e6, "verified": ver["verified"],
+            "linear_verified": bool(all(c["passed"] for c in ver["checks"])),
             "active_constraints": [{"name": c["name"], "corner": c.get("corner"),
                                     "corner_label": _corner_label(problem, c.get("corner")), "value": c["value"],
                                     "multiplier": c["multiplier"]} for c in active],

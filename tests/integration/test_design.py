@@ -91,12 +91,12 @@ def test_bad_requirements_exit_2_with_one_line(tmp_path, capsys, text, needle):
 
 
 def test_cli_size_json_keys(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "ehsa", "size", "--no-nonlinear", "--json", "--out", str(tmp_path)],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "ehsa", "size", "--single-point", "--no-nonlinear", "--json", "--out",
+                        str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 1, r.stderr        # not verified without the nonlinear re-check
     d = json.loads(r.stdout)
     for k in ("status", "design", "bandwidth_hz", "phase_margin_deg", "gain_margin_db", "inlet_flow_lpm", "verified",
               "active_constraints", "iterations"):
         assert k in d
-    assert d["verified"] is True and set(d["design"]) >= {"D_piston", "d_rod", "L_la", "K_spring", "F_spring0"}
-    assert (tmp_path / "design_report.md").exists()
+    assert d["verified"] is False and d["linear_verified"] is True and set(d["design"]) >= {"D_piston", "d_rod", "L_la", "K_spring", "F_spring0"}
+    assert (tmp_path / "design_report.md").exists() and (tmp_path / "design_params.json").exists()

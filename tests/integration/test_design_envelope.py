@@ -189,3 +189,20 @@ def test_flow_limit_below_the_nozzle_minimum_is_infeasible_with_its_corner(tmp_p
     err = capsys.readouterr().err
     assert rc == 1
     assert "no feasible design" in err and "inlet_flow" in err and "+135 °C" in err
+
+
+@pytest.mark.slow
+def test_default_envelope_sizing_and_nonlinear_verification():
+    """The shipped 16-corner envelope: solved, and every linear requirement holds at every corner; the nonlinear
+    re-check runs at every corner (its outcome — the cold corners' large-step settling — is reported, see
+    docs/design.md)."""
+    req = load_requirements()
+    prob = SizingProblem(req)
+    res = prob.solve()
+    assert res.success, res.status
+    assert len(res.stats["stages"]) == 3
+    ver = verify(prob, res, run_nonlinear=True)
+    assert all(c["passed"] for c in ver["checks"]), [c for c in ver["checks"] if not c["passed"]]
+    assert ver["nonlinear_completed"]
+    assert len(ver["corners"]) == 16
+    assert all(not c["limit_cycle"] for c in ver["corners"] if c["corner"]["temperature_c"] > 0)
