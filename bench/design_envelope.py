@@ -68,20 +68,30 @@ def markdown(runs: dict, facts: dict) -> str:
                 f"{r['build_wall_s']:.2f} / {r['build_cpu_s']:.2f} | {r['solve_wall_s']:.2f} / {r['solve_cpu_s']:.2f} | "
                 f"{r['ipopt_wall_s']:.2f} / {r['ipopt_cpu_s']:.2f} | {r['total_wall_s']:.2f} / {r['total_cpu_s']:.2f} | "
                 f"{'yes' if r['total_wall_s'] < 60 else 'NO'} |")
-    lines += ["", "Stages (the key corners first, then the whole envelope warm-started from that design):", "",
+    lines += ["", "Stages (the nominal point, then the key corners, then the whole envelope, each warm-started from the previous stage's design):", "",
               "| case | stage | corners | status | iterations | J_g evaluations | Ipopt [s] wall / CPU |",
               "|---|---|---|---|---:|---:|---|"]
     for name, rs in runs.items():
         r = rs[0]
         for j, s in enumerate(r["stages"]):
             cs = s["corners"] if isinstance(s["corners"], list) else None
-            lines.append(f"| {name} | {j + 1} | {', '.join(cs) if cs else s['n_corners']} | {s['status']} | "
+            label = ", ".join(cs) if cs and len(cs) <= 4 else f"all {s['n_corners']}"
+            lines.append(f"| {name} | {j + 1} | {label} | {s['status']} | "
                          f"{s['iterations']} | {s['model_evaluations'].get('nlp_jac_g', 0)} | "
                          f"{s['ipopt_wall_s']:.2f} / {s['ipopt_cpu_s']:.2f} |")
     r = next(iter(runs.values()))[0]
     lines += ["", f"Optimum (default corners): moving mass {r['moving_mass_g']:.3f} g; "
               + ", ".join(f"{k} = {v:.4g}" for k, v in r["design"].items()) + " (SI)."]
     return "\n".join(lines) + "\n"
+
+
+def rerender(json_path, md_path) -> str:
+    """Rewrite the Markdown from a saved JSON (no new timing)."""
+    from analysis.io import atomic_write_text
+    from bench.machine import machine_facts
+    md = markdown(json.loads(Path(json_path).read_text()), machine_facts())
+    atomic_write_text(md_path, md)
+    return md
 
 
 def main(argv=None) -> int:

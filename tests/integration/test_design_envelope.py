@@ -140,6 +140,7 @@ def test_integral_action_is_kept_honest(opt2):
     assert len(poles) == 4 and max(poles) <= -prob.req.pole_margin * (1 - 1e-6)
 
 
+@pytest.mark.slow
 def test_integrator_pole_constraint_moves_the_pole(req2):
     """A pole margin above the optimum's integrator pole must be met (the constraint is in the NLP)."""
     r = copy.deepcopy(req2)
@@ -165,6 +166,7 @@ def test_limit_cycle_amplitude_from_the_spectrum():
 
 # ---- CLI ----------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_size_writes_design_params_that_bode_takes(tmp_path, capsys):
     f = tmp_path / "req.toml"
     f.write_text(SMALL_ENVELOPE)
@@ -182,6 +184,7 @@ def test_size_writes_design_params_that_bode_takes(tmp_path, capsys):
     assert rc == 0
 
 
+@pytest.mark.slow
 def test_flow_limit_below_the_nozzle_minimum_is_infeasible_with_its_corner(tmp_path, capsys):
     f = tmp_path / "req.toml"
     f.write_text(SMALL_ENVELOPE.replace("inlet_flow_lpm_max = 0.45", "inlet_flow_lpm_max = 0.01"))
