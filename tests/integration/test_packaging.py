@@ -252,7 +252,7 @@ def test_progress_only_on_a_terminal():
 
 
 @pytest.mark.parametrize("argv, summary", [(["validate", "--only", "receiver_areas"], "consistent checks pass"),
-                                           (["size", "--no-nonlinear"], "verified")])
+                                           (["size", "--single-point", "--no-nonlinear"], "verified")])
 def test_piped_long_commands_print_no_progress(tmp_path, argv, summary):
     r = subprocess.run([sys.executable, "-m", "ehsa", *argv, "--out", str(tmp_path)], capture_output=True,
                        text=True, env=_env(), cwd=tmp_path, timeout=300)
