@@ -157,10 +157,15 @@ def run(quick: bool = True, seed: int = 1) -> dict:
     from design.requirements import load_requirements
 
     req = load_requirements()
-    req.corners = []          # the single operating point: the black box evaluates one corner (bench/design_envelope.py
-                              # times the envelope NLP)
+    # the black box's problem: the single operating point, linearised at rest (bench/design_envelope.py times the
+    # envelope NLP with its rest and sliding regimes)
+    req.corners = []
+    req.regimes_bandwidth, req.regimes_margins = ["rest"], ["rest"]
+    # the design variables and springs of the problem this comparison was set up on (issue 7): without K_p, K_i
+    # (the envelope sizing's defaults since issue 11) and with opposed springs
+    req.variables = ["D_piston", "d_rod", "L_la", "K_spring", "F_spring0", "d_jet"]
     t0 = time.perf_counter()
-    pb = SizingProblem(req, objective="mass")
+    pb = SizingProblem(req, objective="mass", springs="opposed")
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
     res = pb.solve()
