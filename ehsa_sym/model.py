@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from . import actuator, coil, controller, fluid as fluid_mod, hydraulics, jet_pipe, lvdt, solenoid_valve, torque_motor
-from .parameters import REGISTRY, ParameterSet
+from .parameters import PER_PIPE, PIPE_SUFFIX, REGISTRY, ParameterSet
 
 DRIVES = ("closed", "open", "coil_voltage", "current")
 
@@ -133,6 +133,16 @@ class EHSAModel:
                 raise ValueError(f"input '{k}' is unknown for drive '{self.drive}'; valid: {', '.join(self.input_names)}")
             vec[self.input_names.index(k)] = v
         return vec
+
+
+def _pipe_parameters(P: dict, k: int) -> dict:
+    """The parameter symbols jet pipe ``k`` reads: pipe 2 has ``X + X_dev2`` for every per-pipe ``X``."""
+    if k != 2:
+        return P
+    Pk = dict(P)
+    for n in PER_PIPE:
+        Pk[n] = P[n] + P[n + PIPE_SUFFIX]
+    return Pk
 
 
 class _Builder:
@@ -294,22 +304,25 @@ def build_model(n_jet_pipes: int = 2, fluid: str = fluid_mod.DEFAULT_FLUID, driv
     a_va = solenoid_valve.area(P, s_va)
 
     # ---------------- jet pipes -----------------------------------------------------------------
-    a_jet = math.pi * P["d_jet"] ** 2 / 4
-    a_pipe = math.pi * P["D_pipe"] ** 2 / 4
-    v_pipe = a_pipe * P["L_pipe"]
-    pcr_r = hydraulics.orifice_p_cr(rho, nu, P["Cd_r"], P["d_r"], P["Re_cr"])
-    pcr_jet = hydraulics.orifice_p_cr(rho, nu, P["Cd_jet"], P["d_jet"], P["Re_cr"])
-    pcr_jet_b = hydraulics.orifice_p_cr(rho, nu, P["C_eff"], P["d_jet"], P["Re_cr"])
-    pcr_rec = hydraulics.orifice_p_cr(rho, nu, P["Cd_r"], P["d_r"], P["Re_cr"])
     pcr_va = hydraulics.orifice_p_cr(rho, nu, P["Cd_va"], ca.sqrt(4 * P["A_va"] / math.pi), P["Re_cr"])
     q1_tot, q2_tot, q_in_tot = 0, 0, 0
     per_jp = []
     for k in range(1, n_jet_pipes + 1):
+        # each jet pipe (coil, torque motor, armature, supply line, nozzle, receivers) reads its own parameters:
+        # pipe 2 the shared value plus its deviation (ehsa_sym.parameters.PER_PIPE), the others the shared value
+        Pk = _pipe_parameters(P, k)
+        a_jet = math.pi * Pk["d_jet"] ** 2 / 4
+        a_pipe = math.pi * Pk["D_pipe"] ** 2 / 4
+        v_pipe = a_pipe * Pk["L_pipe"]
+        pcr_r = hydraulics.orifice_p_cr(rho, nu, Pk["Cd_r"], Pk["d_r"], Pk["Re_cr"])
+        pcr_jet = hydraulics.orifice_p_cr(rho, nu, Pk["Cd_jet"], Pk["d_jet"], Pk["Re_cr"])
+        pcr_jet_b = hydraulics.orifice_p_cr(rho, nu, Pk["C_eff"], Pk["d_jet"], Pk["Re_cr"])
+        pcr_rec = hydraulics.orifice_p_cr(rho, nu, Pk["Cd_r"], Pk["d_r"], Pk["Re_cr"])
         if drive == "current":
             i_sv = U["i_in"]
         else:
             i_sv = b.state(f"i_sv{k}", 1e-2)
-            b.rate(f"i_sv{k}", coil.coil_current_rate(P, i_sv, v_com))
+            b.rate(f"i_sv{k}", coil.coil_current_rate(Pk, i_sv, v_com))
         x_jp = b.state(f"x_jp{k}", 1e-4)
         v_jp = b.state(f"v_jp{k}", 1.0)
         p_n = b.state(f"p_n{k}", 1e7)
@@ -317,26 +330,26 @@ def build_model(n_jet_pipes: int = 2, fluid: str = fluid_mod.DEFAULT_FLUID, driv
         if receiver_model == "bridge":
             p_jp = b.alg(f"p_jp{k}", 1e7)
 
-        tq = torque_motor.torque(P, i_sv, x_jp / P["k_a"], torque_law)
+        tq = torque_motor.torque(Pk, i_sv, x_jp / Pk["k_a"], torque_law)
         b.rate(f"x_jp{k}", v_jp)
-        b.rate(f"v_jp{k}", jet_pipe.armature_acceleration(P, tq, x_jp, v_jp))
+        b.rate(f"v_jp{k}", jet_pipe.armature_acceleration(Pk, tq, x_jp, v_jp))
 
         # supply line: solenoid valve → pipe (friction + bend) → pipe volume p_n (§2.3, "hydraulic capacity")
-        dp_pipe = hydraulics.pipe_pressure_drop(q_in, rho, nu, P["L_pipe"], P["D_pipe"], P["eps_pipe"] / P["D_pipe"],
-                                                P["Re_lam"], P["Re_turb"], P["K_bend"])
+        dp_pipe = hydraulics.pipe_pressure_drop(q_in, rho, nu, Pk["L_pipe"], Pk["D_pipe"], Pk["eps_pipe"] / Pk["D_pipe"],
+                                                Pk["Re_lam"], Pk["Re_turb"], Pk["K_bend"])
         q_va = hydraulics.orifice_flow(P["Cd_va"], a_va, P["p_s"] - p_n - dp_pipe, rho, pcr_va)
         b.residual(f"q_in{k}", q_in - q_va, 1e-5)
         if receiver_model == "bridge":
             # nozzle (the §2.3 "orifice loss", C_eff = Cdj) → jet pressure p_jp → receiver bridge
-            q_noz = hydraulics.orifice_flow(P["C_eff"], a_jet, p_n - p_jp, rho, pcr_jet_b)
-            q_dx, q_sx, q_rdx, q_rsx, q1k, q2k = jet_pipe.bridge_flows(P, x_jp, p_jp, p1, p2, P["p_r"], rho, pcr_r)
+            q_noz = hydraulics.orifice_flow(Pk["C_eff"], a_jet, p_n - p_jp, rho, pcr_jet_b)
+            q_dx, q_sx, q_rdx, q_rsx, q1k, q2k = jet_pipe.bridge_flows(Pk, x_jp + Pk["x_null"], p_jp, p1, p2, P["p_r"], rho, pcr_r)
             b.residual(f"p_jp{k}", q_noz - q_dx - q_sx, 1e-5)
             q_retk = q_rdx + q_rsx
             p_rec1, p_rec2 = p_jp, p_jp
         else:
             # nozzle into the casing (return) → jet momentum → recovered receiver pressures → chambers
-            q_noz = jet_pipe.jet_flow(P, p_n, P["p_r"], rho, pcr_jet)
-            q1k, q2k, q_retk, p_jp, p_rec1, p_rec2 = jet_pipe.momentum_flows(P, x_jp, q_noz, p1, p2, P["p_r"],
+            q_noz = jet_pipe.jet_flow(Pk, p_n, P["p_r"], rho, pcr_jet)
+            q1k, q2k, q_retk, p_jp, p_rec1, p_rec2 = jet_pipe.momentum_flows(Pk, x_jp + Pk["x_null"], q_noz, p1, p2, P["p_r"],
                                                                              rho, pcr_rec)
             # p_jp: the captured jet's total pressure p_t; p_rec1/2: blocked-receiver pressures
         b.rate(f"p_n{k}", beta(p_n) / v_pipe * (q_in - q_noz))
@@ -398,9 +411,9 @@ def build_model(n_jet_pipes: int = 2, fluid: str = fluid_mod.DEFAULT_FLUID, driv
         beta1=beta1, beta2=beta2, V1=V1, V2=V2, x_volt=lvdt.gain(P) * x,
     )
     if receiver_model == "bridge":
-        a_dx, a_sx, _, _ = jet_pipe.receiver_areas(P, jp1["x_jp"])
+        a_dx, a_sx, _, _ = jet_pipe.receiver_areas(P, jp1["x_jp"] + P["x_null"])
     else:
-        f_dx, f_sx = jet_pipe.capture_fractions(P, jp1["x_jp"])
+        f_dx, f_sx = jet_pipe.capture_fractions(P, jp1["x_jp"] + P["x_null"])
         a_j = math.pi * jet_pipe.jet_radius(P) ** 2
         a_dx, a_sx = f_dx * a_j, f_sx * a_j
     sig.update(a_dx=a_dx, a_sx=a_sx)

@@ -18,7 +18,8 @@ from dataclasses import dataclass, asdict
 from pathlib import Path
 from typing import Iterable, Mapping
 
-__all__ = ["Parameter", "ParameterSet", "REGISTRY", "DATA_FILE", "parameter_table"]
+__all__ = ["Parameter", "ParameterSet", "REGISTRY", "DATA_FILE", "PER_PIPE", "PIPE_SUFFIX", "parameter_table",
+           "pipe_deviation_name"]
 
 DATA_FILE = "thesis §4.2 data file"
 
@@ -199,6 +200,10 @@ _REG: list[Parameter] = [
        "published value for this valve (docs/model.md states the blocked-load figure it implies)", (0.05, 1.0)),
     _p("receiver", "Cd_rs", 0.7, "-", "discharge coefficient of the receiver-to-return spill (A_dx,R, A_sx,R)",
        f"{_D}: Cd_orifice = C_dr = 0.7 (one coefficient for every receiver passage)", (0.05, 1.0), "C_dr"),
+    _p("receiver", "x_null", 0.0, "m", "null offset: nozzle axis minus the receivers' midplane at zero current "
+       "(adds to the jet-pipe deflection seen by the receivers)",
+       "assumption: an ideal assembly (0); the thesis gives no null tolerance -- the Monte Carlo tolerance file "
+       "scatters it (analysis/data/tolerances_default.toml)", (-5e-5, 5e-5)),
     # ---------------- actuator §2.4 -------------------------------------------------------------
     _p("actuator", "D_piston", 0.011, "m", "piston (bore) diameter", f"{_D}: D_la", (5e-3, 0.05), "D_la"),
     _p("actuator", "d_rod", 0.0045, "m", "rod diameter (both sides: double rod, equal areas)", f"{_D}: d_la",
@@ -308,6 +313,42 @@ _REG: list[Parameter] = [
        (1e-6, 1.0)),
 ]
 
+# ---------------- per-pipe parameters ------------------------------------------------------------------
+# The two jet-pipe stages of one actuator are built separately, so each has its own coil, torque motor,
+# armature, supply line, nozzle and receivers.  Jet pipe 1 reads the shared entry ``X``; jet pipe 2 reads
+# ``X + X_dev2``, its deviation from the shared value (default 0: both pipes equal, the thesis's model).
+# Entries are appended, so the parameter vector of the model only grows at its end; a deviation of 0 is
+# exact (X + 0.0 == X), so identical pipes give bit-identical results.  Pipes 3… (n_jet_pipes > 2) read
+# the shared values.
+PER_PIPE: tuple[str, ...] = (
+    "R_coil", "n_turns",                                      # coil
+    "A_g", "l_0", "V_p",                                      # torque motor
+    "J_a", "b_a", "K_f",                                      # armature
+    "D_pipe", "d_jet", "Cd_jet", "Cv_jet", "C_eff",           # supply line and nozzle
+    "d_r", "k_rr", "k_rjp", "Cd_r", "Cd_rs", "NSD", "S_jet", "eta_rec", "x_null",   # receivers
+)
+PIPE_SUFFIX = "_dev2"
+
+
+def pipe_deviation_name(name: str) -> str:
+    """Registry name of jet pipe 2's deviation from the shared parameter ``name``."""
+    if name not in PER_PIPE:
+        raise ValueError(f"parameter '{name}' is not a per-pipe parameter; per-pipe: {', '.join(PER_PIPE)}")
+    return name + PIPE_SUFFIX
+
+
+def _deviation_entry(base: Parameter) -> Parameter:
+    lo, hi = base.bounds
+    return Parameter(base.name + PIPE_SUFFIX, 0.0, base.unit,
+                     f"jet pipe 2's deviation from {base.name} ({base.description}); pipe 2 has "
+                     f"{base.name} + {base.name}{PIPE_SUFFIX}",
+                     f"per-pipe mismatch; default 0 (pipe 2 = the shared {base.name})", (lo - hi, hi - lo),
+                     "", None, "", base.group)
+
+
+_BY_NAME = {p.name: p for p in _REG}
+_REG += [_deviation_entry(_BY_NAME[n]) for n in PER_PIPE]
+
 REGISTRY: dict[str, Parameter] = {p.name: p for p in _REG}
 
 
@@ -366,6 +407,20 @@ class ParameterSet(Mapping[str, float]):
                              f"[{REGISTRY['Cd_jet'].bounds[0]:g}, {v['Cv_jet']:g}]")
         if v["p_s"] <= v["p_atm"]:
             raise ValueError(f"parameter 'p_s' = {v['p_s']:g} Pa must exceed atmospheric pressure")
+        for n in PER_PIPE:
+            dev = v[n + PIPE_SUFFIX]
+            if dev == 0.0:
+                continue
+            lo, hi = REGISTRY[n].bounds
+            v2 = v[n] + dev
+            if not (lo <= v2 <= hi):
+                raise ValueError(f"parameter '{n}{PIPE_SUFFIX}' = {dev:g} {REGISTRY[n].unit} puts jet pipe 2's {n} at "
+                                 f"{v2:g}, outside the valid range {_fmt_range(REGISTRY[n])}; valid range "
+                                 f"[{lo - v[n]:g}, {hi - v[n]:g}] {REGISTRY[n].unit}")
+        if self.pipe("Cd_jet", 2) > self.pipe("Cv_jet", 2):
+            raise ValueError(f"parameter 'Cd_jet{PIPE_SUFFIX}' = {v['Cd_jet' + PIPE_SUFFIX]:g} makes jet pipe 2's "
+                             f"Cd_jet = {self.pipe('Cd_jet', 2):g} exceed its Cv_jet = {self.pipe('Cv_jet', 2):g} "
+                             f"(C_d = C_c·C_v with C_c ≤ 1)")
 
     # Mapping protocol
     def __getitem__(self, k):
@@ -385,6 +440,32 @@ class ParameterSet(Mapping[str, float]):
         """A copy with some values replaced (validated)."""
         d = dict(self._values)
         d.update(kw)
+        return ParameterSet(d)
+
+    def pipe(self, name: str, k: int) -> float:
+        """Value of a per-pipe parameter for jet pipe ``k`` (1, 2, …; pipes other than 2 read the shared value)."""
+        if name not in PER_PIPE:
+            return self._values[name]
+        return self._values[name] + (self._values[name + PIPE_SUFFIX] if k == 2 else 0.0)
+
+    def with_pipe_values(self, k: int, **kw) -> "ParameterSet":
+        """A copy with jet pipe ``k``'s values of per-pipe parameters set (the other pipe keeps its values).
+
+        Pipe 1 reads the shared entry: setting it keeps pipe 2's absolute value by adjusting its deviation.
+        """
+        d = dict(self._values)
+        for n, val in kw.items():
+            if n not in PER_PIPE:
+                raise ValueError(f"parameter '{n}' is not a per-pipe parameter; per-pipe: {', '.join(PER_PIPE)}")
+            val = float(val)
+            if k == 2:
+                d[n + PIPE_SUFFIX] = val - d[n]
+            elif k == 1:
+                v2 = d[n] + d[n + PIPE_SUFFIX]
+                d[n] = val
+                d[n + PIPE_SUFFIX] = v2 - val
+            else:
+                raise ValueError(f"jet pipe {k!r} has no own parameters; valid pipes: 1, 2")
         return ParameterSet(d)
 
     def vector(self, names: Iterable[str]) -> list[float]:
