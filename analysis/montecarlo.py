@@ -1,0 +1,325 @@
+"""Per-unit figures of a Monte Carlo campaign, evaluated from serialised CasADi Functions (issue 12).
+
+A campaign ships work to its executor (:mod:`analysis.executor`) as *chunks of parameter vectors* plus
+one *kernel*: the CasADi Functions a unit's figures need, serialised once on the client
+(``Function.serialize``) and deserialised once per worker process (cached by the kernel's hash).  No
+symbolic object and no Python closure over one crosses a process boundary.
+
+The kernel holds, for the model variant of the campaign (drive "closed", "open" and "current"):
+
+* the equilibrium residual of the closed loop (:func:`analysis.simulation._rootfinders`, rest at
+  x_set = 0), from which each worker builds its Newton and KINSOL rootfinders (KINSOL does not serialise);
+* the Jacobians of the closed loop (x_set → x_volt) and of the open loop (v_err → v_fb) at a point
+  (:func:`analysis.linearise._jacobian_function`), eliminated to a state-space model exactly as
+  :func:`analysis.linearise.linearise` does (algebraic variables eliminated, SI states, the bristle state
+  folded into the rod at rest);
+* the signals of a unit at rest (coil currents, jet-pipe inlet flows);
+* the blocked-rod residual of the current-driven model (rootfinders built likewise): at full-scale current
+  ±i_max the rod held at the centre, everything else at steady state; the stall force is (P₁ − P₂)·A
+  (§2.4), the smaller of the two directions.
+
+Figures of a unit (all at the operating condition of the campaign, the linearisation at rest):
+
+``bandwidth_hz``       closed-loop −3 dB bandwidth (:func:`analysis.margins.analyse`)
+``phase_margin_deg``   open-loop phase margin
+``gain_margin_db``     open-loop gain margin
+``inlet_flow_lpm``     the larger of the two jet pipes' inlet flows at the null
+``null_bias_ma``       null bias: the mean coil current at rest with zero rod error -- the current that
+                       brings the valve to its hydraulic null (the PI integral supplies it; a single-pipe
+                       model, or two equal pipes, has none)
+``stall_force_n``      blocked-rod force at full-scale current (the smaller direction)
+
+Each unit is solved from the *nominal* rest state (and, if Newton and KINSOL fail there, by continuation
+in the parameters from the nominal unit), never from the previous unit: a unit's figures do not depend on
+which worker, chunk or order evaluated it, so the same samples give the same numbers on any executor.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ehsa_sym.controller import set_gain
+from ehsa_sym.parameters import ParameterSet
+
+from .simulation import Conditions, _rootfinders, equilibrium, get_model
+
+__all__ = ["FIGURES", "FIGURE_UNITS", "Kernel", "build_kernel", "evaluate_chunk", "evaluate_units", "parameter_vectors"]
+
+FIGURES = ("bandwidth_hz", "phase_margin_deg", "gain_margin_db", "inlet_flow_lpm", "null_bias_ma", "stall_force_n")
+FIGURE_UNITS = {"bandwidth_hz": "Hz", "phase_margin_deg": "deg", "gain_margin_db": "dB", "inlet_flow_lpm": "l/min",
+                "null_bias_ma": "mA", "stall_force_n": "N"}
+_BLOCKED_FIXED = ("x", "v", "x_load", "v_load", "x_cyl", "v_cyl", "z_fr", "y_fb", "yd_fb")
+_CURRENT_STEPS = 4
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """Serialised CasADi Functions and the numbers that go with them (picklable, no symbolic object).
+
+    Attributes
+    ----------
+    blobs : dict of str → str
+        ``Function.serialize()`` of each Function.
+    meta : dict
+        Names, scales, index lists, nominal states and inputs (plain Python numbers and lists).
+    key : str
+        SHA-256 of ``blobs`` and ``meta``: the per-worker cache key.
+    """
+    blobs: dict
+    meta: dict
+    key: str
+
+
+def _blocked_functions(mi):
+    """Residual of the blocked rod (current drive): free = states not in _BLOCKED_FIXED, + all algebraic."""
+    names = mi.state_names
+    free = [i for i, n in enumerate(names) if n not in _BLOCKED_FIXED]
+    fixed = [i for i, n in enumerate(names) if n in _BLOCKED_FIXED]
+    wf = ca.SX.sym("wf", len(free) + mi.z.numel())
+    xfix = ca.SX.sym("xfix", len(fixed))
+    xs = [None] * len(names)
+    for k, i in enumerate(free):
+        xs[i] = wf[k]
+    for k, i in enumerate(fixed):
+        xs[i] = xfix[k]
+    xs = ca.vertcat(*xs)
+    zs = wf[len(free):]
+    ode, alg = mi.residual_function(steady=True)(xs, zs, mi.u, mi.p, 0)
+    g = ca.vertcat(ode[free], alg)
+    par = ca.vertcat(xfix, mi.u, mi.p)
+    res = ca.Function("blk_res", [wf, par], [g])
+    ip1, ip2 = names.index("p1"), names.index("p2")
+    dp = xs[ip1] * mi.state_scale[ip1] - xs[ip2] * mi.state_scale[ip2]
+    out = ca.Function("blk_dp", [wf, par], [dp])
+    return res, out, free, fixed
+
+
+def build_kernel(conditions: Conditions | None = None, model_options: dict | None = None) -> Kernel:
+    """Serialise the Functions of one campaign's model variant (built once, on the client).
+
+    Parameters
+    ----------
+    conditions : Conditions
+        Fluid (structural) -- temperature and pressures travel in each unit's parameter vector.
+    model_options : dict
+        Structural options for ``get_model`` (e.g. ``include_load``).
+    """
+    from .linearise import _jacobian_function
+
+    conditions = Conditions() if conditions is None else conditions
+    opts = dict(model_options or {})
+    mc = get_model(drive="closed", fluid=conditions.fluid, **opts)
+    mo = get_model(drive="open", fluid=conditions.fluid, **opts)
+    mi = get_model(drive="current", fluid=conditions.fluid, **opts)
+    if mo.state_names != mc.state_names or mi.alg_names != mc.alg_names:
+        raise AssertionError("closed, open and current models differ in their variables")
+    ps = conditions.apply(ParameterSet())
+    x0, z0 = equilibrium(mc, ps, mc.input_vector())
+    res = _rootfinders(mc)[0]
+    jac_c = _jacobian_function(mc, ("x_volt",))
+    jac_o = _jacobian_function(mo, ("v_fb",))
+    sig_names = ["i_sv1", "i_sv2", "q_in1", "q_in2", "x"] if mc.n_jet_pipes > 1 else ["i_sv", "i_sv", "q_supply",
+                                                                                      "q_supply", "x"]
+    sig = ca.Function("mc_signals", [mc.x, mc.z, mc.u, mc.p, mc.t], [ca.vertcat(*[mc.signals[n] for n in sig_names])])
+    bres, bout, free, fixed = _blocked_functions(mi)
+    blobs = {"eq_res": res, "jac_closed": jac_c, "jac_open": jac_o, "signals": sig, "blk_res": bres, "blk_dp": bout}
+    blobs = {k: f.serialize() for k, f in blobs.items()}
+    si = dict(zip(mc.state_names, x0))
+    meta = {
+        "param_names": list(mc.param_names), "state_names": list(mc.state_names), "alg_names": list(mc.alg_names),
+        "state_scale": [float(v) for v in mc.state_scale], "n_jet_pipes": int(mc.n_jet_pipes),
+        "u_closed": [float(v) for v in mc.input_vector()], "u_open": [float(v) for v in mo.input_vector(v_err_in=0.0)],
+        "u_current": [float(v) for v in mi.input_vector()], "current_inputs": list(mi.input_names),
+        "closed_inputs": list(mc.input_names), "w_nom": [float(v) for v in np.concatenate([x0, z0])],
+        "p_nom": [float(v) for v in mc.parameter_vector(ps)],
+        "blk_free": free, "blk_fixed": fixed, "current_states": list(mi.state_names),
+        "blk_start": [mc.state_names.index(mi.state_names[i]) for i in free],
+        "fluid": conditions.fluid, "model_options": opts,
+    }
+    h = hashlib.sha256()
+    for k in sorted(blobs):
+        h.update(k.encode())
+        h.update(blobs[k].encode())
+    h.update(repr(sorted(meta.items())).encode())
+    return Kernel(blobs=blobs, meta=meta, key=h.hexdigest())
+
+
+# ------------------------------------------------------------------------------------------------
+# worker side
+# ------------------------------------------------------------------------------------------------
+
+_FUNCTIONS: dict = {}        # kernel key → deserialised Functions (one per worker process)
+
+
+def _functions(kernel: Kernel) -> dict:
+    fns = _FUNCTIONS.get(kernel.key)
+    if fns is None:
+        fns = {k: ca.Function.deserialize(v) for k, v in kernel.blobs.items()}
+        # rootfinders are built here from the deserialised residuals (KINSOL does not serialise)
+        quiet = {"show_eval_warnings": False}
+        for res in ("eq", "blk"):
+            fns[f"{res}_newton"] = ca.rootfinder(f"{res}_newton", "newton", fns[f"{res}_res"],
+                                                 {"abstol": 1e-10, "max_iter": 60, "error_on_fail": True, **quiet})
+            fns[f"{res}_kinsol"] = ca.rootfinder(f"{res}_kinsol", "kinsol", fns[f"{res}_res"],
+                                                 {"abstol": 1e-10, "max_iter": 300, "error_on_fail": True,
+                                                  "strategy": "linesearch", "disable_internal_warnings": True,
+                                                  **quiet})
+        _FUNCTIONS.clear()                      # one campaign at a time per worker
+        _FUNCTIONS[kernel.key] = fns
+    return fns
+
+
+def _solve(fns, res_name, solvers, start, par):
+    res = fns[res_name]
+    for name in solvers:
+        try:
+            cand = np.array(fns[name](start, par)).ravel()
+        except RuntimeError:
+            continue
+        if np.all(np.isfinite(cand)) and float(np.max(np.abs(np.array(res(cand, par))))) < 1e-6:
+            return cand
+    return None
+
+
+def _rest(fns, meta, pvec):
+    """Closed-loop rest state of a unit: from the nominal rest, then by continuation from the nominal unit."""
+    u = np.array(meta["u_closed"])
+    w_nom, p_nom = np.array(meta["w_nom"]), np.array(meta["p_nom"])
+    scale = np.array(meta["state_scale"])
+    nx = len(scale)
+
+    def ok(w):
+        return w is not None and _physical_w(meta, w[:nx])
+
+    w = _solve(fns, "eq_res", ("eq_newton", "eq_kinsol"), w_nom, np.concatenate([pvec, u]))
+    if ok(w):
+        return w
+    w, lam, step = w_nom, 0.0, 0.25
+    while lam < 1.0:
+        nxt = min(1.0, lam + step)
+        cand = _solve(fns, "eq_res", ("eq_newton", "eq_kinsol"), w, np.concatenate([p_nom + nxt * (pvec - p_nom), u]))
+        if not ok(cand):
+            step *= 0.5
+            if step < 1.0 / 256:
+                return None
+            continue
+        w, lam, step = cand, nxt, min(2 * step, 0.5)
+    return w
+
+
+def _physical_w(meta, xs):
+    sc = meta["state_scale"]
+    for i, n in enumerate(meta["state_names"]):
+        if (n in ("p1", "p2") or n.startswith("p_n")) and not xs[i] * sc[i] > 0:
+            return False
+    return True
+
+
+def _state_space(J, scale, names, col, col_scale):
+    """The elimination of :func:`analysis.linearise.linearise` on raw scaled Jacobians (one input, one output)."""
+    from .linearise import _fold_presliding
+    fx, fz, fu, gx, gz, gu, hx, hz, hu = (np.array(ca.DM(v)) for v in J)
+    if gz.size:
+        Kx = np.linalg.solve(gz, gx)
+        Ku = np.linalg.solve(gz, gu)
+        As, Bs = fx - fz @ Kx, fu - fz @ Ku
+        Cs, Ds = hx - hz @ Kx, hu - hz @ Ku
+    else:
+        As, Bs, Cs, Ds = fx, fu, hx, hu
+    Bs = Bs[:, [col]] * col_scale
+    Ds = Ds[:, [col]] * col_scale
+    A = (scale[:, None] * As) / scale[None, :]
+    B = scale[:, None] * Bs
+    C = Cs / scale[None, :]
+    A, B, C, _ = _fold_presliding(A, B, C, list(names))
+    return A, B, C, Ds
+
+
+class _SS:
+    """The A, B, C, D that :func:`analysis.margins.analyse` reads (no python-control object needed)."""
+
+    def __init__(self, A, B, C, D):
+        self.A, self.B, self.C, self.D = A, B, C, D
+
+
+def _stall_force(fns, meta, pvec, w_rest, params: dict):
+    """Blocked-rod force at ±i_max (the smaller magnitude) by continuation in the current from rest."""
+    fixed = meta["blk_fixed"]
+    nx = len(meta["state_names"])
+    x_rest, z_rest = w_rest[:nx], w_rest[nx:]
+    xfix = np.zeros(len(fixed))              # rod centred and at rest, bristle relaxed, LVDT at zero
+    w0 = np.concatenate([x_rest[meta["blk_start"]], z_rest])
+    u = np.array(meta["u_current"])
+    ii = meta["current_inputs"].index("i_in")
+    area = math.pi / 4 * (params["D_piston"] ** 2 - params["d_rod"] ** 2)
+    forces = []
+    for sign in (1.0, -1.0):
+        w = w0
+        for k in range(1, _CURRENT_STEPS + 1):
+            u[ii] = sign * params["i_max"] * k / _CURRENT_STEPS
+            par = np.concatenate([xfix, u, pvec])
+            w = _solve(fns, "blk_res", ("blk_newton", "blk_kinsol"), w, par)
+            if w is None:
+                return float("nan")
+        forces.append(abs(float(fns["blk_dp"](w, par))) * area)
+    return min(forces)
+
+
+def evaluate_units(kernel: Kernel, pvecs) -> dict:
+    """Figures of each unit (rows of ``pvecs``, full parameter vectors in the kernel's order).
+
+    Returns
+    -------
+    dict of str → numpy.ndarray
+        One array per name in :data:`FIGURES` (NaN where a figure does not exist, e.g. no crossover) and
+        ``converged`` (bool: the unit's rest state was found).
+    """
+    from . import margins
+
+    fns = _functions(kernel)
+    meta = kernel.meta
+    names = meta["param_names"]
+    scale = np.array(meta["state_scale"])
+    nx = len(scale)
+    pvecs = np.atleast_2d(np.asarray(pvecs, dtype=float))
+    out = {k: np.full(len(pvecs), np.nan) for k in FIGURES}
+    out["converged"] = np.zeros(len(pvecs), dtype=bool)
+    i_xset = meta["closed_inputs"].index("x_set_c0")
+    for r, pvec in enumerate(pvecs):
+        params = dict(zip(names, pvec))
+        w = _rest(fns, meta, pvec)
+        if w is None:
+            continue
+        out["converged"][r] = True
+        x, z = w[:nx], w[nx:]
+        i1, i2, q1, q2, _ = np.array(fns["signals"](x, z, meta["u_closed"], pvec, 0.0)).ravel()
+        out["null_bias_ma"][r] = 0.5 * (i1 + i2) * 1e3
+        out["inlet_flow_lpm"][r] = max(q1, q2) * 6e4
+        Jc = fns["jac_closed"](x, z, meta["u_closed"], pvec)
+        mcl = margins.analyse(_SS(*_state_space(Jc, scale, meta["state_names"], i_xset, 1.0 / set_gain(params))),
+                              loop=False)
+        Jo = fns["jac_open"](x, z, meta["u_open"], pvec)
+        mol = margins.analyse(_SS(*_state_space(Jo, scale, meta["state_names"], 0, 1.0)), loop=True)
+        for key, val in (("bandwidth_hz", mcl.bandwidth_hz), ("phase_margin_deg", mol.phase_margin_deg),
+                         ("gain_margin_db", mol.gain_margin_db)):
+            out[key][r] = np.nan if val is None else float(val)
+        out["stall_force_n"][r] = _stall_force(fns, meta, pvec, w, params)
+    return out
+
+
+def evaluate_chunk(kernel: Kernel, chunk: dict) -> dict:
+    """One executor task: ``chunk = {"index": k, "start": i0, "pvecs": array}`` → figures + the same index."""
+    res = evaluate_units(kernel, chunk["pvecs"])
+    res = {k: v.tolist() for k, v in res.items()}
+    res.update(index=int(chunk["index"]), start=int(chunk["start"]), n=len(chunk["pvecs"]))
+    return res
+
+
+def parameter_vectors(kernel: Kernel, units) -> np.ndarray:
+    """Full parameter vectors (kernel order) of ``units`` (a list of ParameterSet)."""
+    names = kernel.meta["param_names"]
+    return np.array([[ps[n] for n in names] for ps in units], dtype=float)
