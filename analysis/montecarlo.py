@@ -24,6 +24,7 @@ Figures of a unit (all at the operating condition of the campaign, the linearisa
 ``phase_margin_deg``   open-loop phase margin
 ``gain_margin_db``     open-loop gain margin
 ``inlet_flow_lpm``     the larger of the two jet pipes' inlet flows at the null
+``inlet_flow_pipe1_lpm`` jet pipe 1's inlet flow (the figure the first-order propagation has)
 ``null_bias_ma``       null bias: the mean coil current at rest with zero rod error -- the current that
                        brings the valve to its hydraulic null (the PI integral supplies it; a single-pipe
                        model, or two equal pipes, has none)
@@ -49,9 +50,10 @@ from .simulation import Conditions, _rootfinders, equilibrium, get_model
 
 __all__ = ["FIGURES", "FIGURE_UNITS", "Kernel", "build_kernel", "evaluate_chunk", "evaluate_units", "parameter_vectors"]
 
-FIGURES = ("bandwidth_hz", "phase_margin_deg", "gain_margin_db", "inlet_flow_lpm", "null_bias_ma", "stall_force_n")
+FIGURES = ("bandwidth_hz", "phase_margin_deg", "gain_margin_db", "inlet_flow_lpm", "inlet_flow_pipe1_lpm",
+           "null_bias_ma", "stall_force_n")
 FIGURE_UNITS = {"bandwidth_hz": "Hz", "phase_margin_deg": "deg", "gain_margin_db": "dB", "inlet_flow_lpm": "l/min",
-                "null_bias_ma": "mA", "stall_force_n": "N"}
+                "inlet_flow_pipe1_lpm": "l/min", "null_bias_ma": "mA", "stall_force_n": "N"}
 _BLOCKED_FIXED = ("x", "v", "x_load", "v_load", "x_cyl", "v_cyl", "z_fr", "y_fb", "yd_fb")
 _CURRENT_STEPS = 4
 
@@ -299,6 +301,7 @@ def evaluate_units(kernel: Kernel, pvecs) -> dict:
         i1, i2, q1, q2, _ = np.array(fns["signals"](x, z, meta["u_closed"], pvec, 0.0)).ravel()
         out["null_bias_ma"][r] = 0.5 * (i1 + i2) * 1e3
         out["inlet_flow_lpm"][r] = max(q1, q2) * 6e4
+        out["inlet_flow_pipe1_lpm"][r] = q1 * 6e4
         Jc = fns["jac_closed"](x, z, meta["u_closed"], pvec)
         mcl = margins.analyse(_SS(*_state_space(Jc, scale, meta["state_names"], i_xset, 1.0 / set_gain(params))),
                               loop=False)
@@ -323,3 +326,73 @@ def parameter_vectors(kernel: Kernel, units) -> np.ndarray:
     """Full parameter vectors (kernel order) of ``units`` (a list of ParameterSet)."""
     names = kernel.meta["param_names"]
     return np.array([[ps[n] for n in names] for ps in units], dtype=float)
+
+
+# ------------------------------------------------------------------------------------------------
+# nonlinear figures (--nonlinear): the thesis's step, trapezoid and sine, shortened
+# ------------------------------------------------------------------------------------------------
+
+NONLINEAR_FIGURES = ("step_overshoot_pct", "step_rise_time_ms", "step_settling_time_ms", "trapezoid_lag_ms",
+                     "sine_delay_ms", "sine_attenuation_pct")
+FIGURE_UNITS.update({"step_overshoot_pct": "%", "step_rise_time_ms": "ms", "step_settling_time_ms": "ms",
+                     "trapezoid_lag_ms": "ms", "sine_delay_ms": "ms", "sine_attenuation_pct": "%"})
+TRAPEZOID_RATE = 0.05      # m/s, as analysis.validation
+
+
+def nonlinear_figures(params: ParameterSet, conditions: Conditions | None = None, model_options: dict | None = None) -> dict:
+    """Time-domain figures of one unit by IDAS (:func:`analysis.simulation.simulate`).
+
+    Shortened versions of the thesis's scenarios (§3.1.4, Figs. 54–62) to keep a unit cheap: a 1.5 mm step
+    over 0.15 s (overshoot, 10–90 % rise time, 2 % settling time), a −2 mm ramp at 0.05 m/s (lag between set
+    point and rod on the ramp, Fig. 58), a 0.5 mm, 50 Hz sine over 0.2 s (delay by cross-correlation and
+    peak attenuation over the last 0.1 s, Fig. 61).  These integrate the model the worker builds itself
+    (the integrators are not part of the serialised kernel).  NaN where a simulation fails.
+    """
+    from . import metrics
+    from .signals import Sine, Step, Trapezoid
+    from .simulation import simulate
+
+    conditions = Conditions() if conditions is None else conditions
+    opts = dict(model_options or {})
+    out = {k: float("nan") for k in NONLINEAR_FIGURES}
+    try:
+        r = simulate(Step(1.5e-3), t_end=0.15, conditions=conditions, params=params, dt_out=2e-5,
+                     model_options=opts, scenario="montecarlo step")
+        sm = metrics.step_metrics(r.t, r["x"], 1.5e-3)
+        out.update(step_overshoot_pct=sm["overshoot_pct"], step_rise_time_ms=sm["rise_time"] * 1e3,
+                   step_settling_time_ms=sm["settling_time"] * 1e3)
+    except Exception:          # recorded as NaN: the unit fails the figure, the campaign goes on
+        pass
+    try:
+        t_ramp = 2e-3 / TRAPEZOID_RATE
+        r = simulate(Trapezoid(-2e-3, t_ramp, 0.01, t0=0.01), t_end=0.01 + t_ramp, conditions=conditions,
+                     params=params, dt_out=1e-5, model_options=opts, scenario="montecarlo trapezoid")
+        out["trapezoid_lag_ms"] = metrics.ramp_lag(r.t, r["x"], r["x_set"], 0.01 + 0.3 * t_ramp,
+                                                   0.01 + 0.95 * t_ramp) * 1e3
+    except Exception:
+        pass
+    try:
+        f = 50.0
+        r = simulate(Sine(0.5e-3, f), t_end=0.2, conditions=conditions, params=params, dt_out=1e-5,
+                     model_options=opts, scenario="montecarlo sine")
+        m = r.t >= 0.1
+        out["sine_attenuation_pct"] = (1 - metrics.peak_amplitude(r["x"][m]) / 0.5e-3) * 100
+        out["sine_delay_ms"] = metrics.delay_by_xcorr(r.t[m], r["x_set"][m], r["x"][m], 1 / f / 2) * 1e3
+    except Exception:
+        pass
+    return {k: float(v) for k, v in out.items()}
+
+
+def evaluate_chunk_nonlinear(kernel: Kernel, chunk: dict) -> dict:
+    """:func:`evaluate_chunk` plus :func:`nonlinear_figures` of each unit."""
+    res = evaluate_chunk(kernel, chunk)
+    names = kernel.meta["param_names"]
+    cond = Conditions(fluid=kernel.meta["fluid"])
+    rows = []
+    for pvec in np.atleast_2d(chunk["pvecs"]):
+        ps = ParameterSet(dict(zip(names, pvec)))
+        c = cond.__class__(fluid=cond.fluid, temperature=ps["T"], supply_pressure=ps["p_s"], return_pressure=ps["p_r"])
+        rows.append(nonlinear_figures(ps, c, kernel.meta["model_options"]))
+    for k in NONLINEAR_FIGURES:
+        res[k] = [r[k] for r in rows]
+    return res

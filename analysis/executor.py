@@ -1,0 +1,270 @@
+"""The executor layer: run independent tasks in this process, on a local Dask cluster or on a remote one.
+
+Campaigns (Monte Carlo units, frequency-response points, envelope cases) are lists of independent tasks
+``fn(shared, task) → result``: ``shared`` is one picklable object every task needs (e.g. the serialised
+CasADi kernel of :mod:`analysis.montecarlo`), sent to each worker once; ``task`` is small (a chunk of
+parameter vectors).  Results come back in completion order through a callback, so the caller can write
+each to disk as it arrives (and resume an interrupted campaign).
+
+Three executors share one interface (:meth:`Executor.map`):
+
+``InProcess``     the tasks one after another in this process (no dependency);
+``Dask``          a ``dask.distributed`` client: a ``LocalCluster`` sized to the machine (one
+                  single-threaded worker process per core; ``workers=K`` to choose), or an existing
+                  scheduler (``scheduler="tcp://HOST:PORT"``) with as many workers on as many machines as
+                  it has.  A worker that dies mid-task loses nothing: the scheduler re-runs its tasks on
+                  the remaining workers.
+
+Dask is an optional extra (``pip install -e '.[cluster]'``) imported only when asked for:
+:func:`make_executor` raises one clear ``ValueError`` when it is missing or the scheduler cannot be
+reached, before any work is started.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+__all__ = ["Executor", "InProcess", "DaskExecutor", "make_executor", "DASK_MISSING"]
+
+DASK_MISSING = ("dask.distributed is not installed: --workers and --scheduler need it "
+                "(pip install -e '.[cluster]')")
+
+
+class Executor:
+    """Interface: ``map(fn, shared, tasks, on_result)``; ``close()``; usable as a context manager."""
+
+    name = "executor"
+    n_workers = 1
+
+    def map(self, fn, shared, tasks, on_result):
+        raise NotImplementedError
+
+    def close(self):
+        pass
+
+    def describe(self) -> dict:
+        return {"executor": self.name, "workers": self.n_workers}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class InProcess(Executor):
+    """The tasks in order, in this process."""
+
+    name = "in-process"
+
+    def map(self, fn, shared, tasks, on_result):
+        for i, task in enumerate(tasks):
+            on_result(i, fn(shared, task))
+
+
+def _import_distributed():
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValueError(DASK_MISSING) from None
+    return distributed
+
+
+class DaskExecutor(Executor):
+    """Tasks on a Dask cluster: a new local one (``scheduler=None``) or an existing scheduler.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler, ``tcp://HOST:PORT``.
+    workers : int, optional
+        Worker processes of the local cluster (default: one per core).  Ignored with ``scheduler``.
+    timeout : float
+        Seconds to wait for the scheduler to answer (and for the first worker).
+    retries : int
+        Re-runs of a task that raised (a worker that *dies* is handled by the scheduler itself, which
+        moves its tasks to the others).
+    """
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout: float = 10.0,
+                 retries: int = 2):
+        _import_distributed()
+        import logging
+
+        from distributed import Client, LocalCluster
+        self.cluster = None
+        self.retries = int(retries)
+        if scheduler is None:
+            n = int(workers) if workers else max(1, os.cpu_count() or 1)
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster, timeout=timeout)
+            self.name = "dask-local"
+        else:
+            address = str(scheduler)
+            try:
+                self.client = Client(address, timeout=timeout)
+            except (OSError, TimeoutError) as exc:
+                msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise ValueError(f"Dask scheduler '{address}' is unreachable: {msg}") from None
+            self.name = "dask-scheduler"
+            try:
+                self.client.wait_for_workers(1, timeout=timeout)
+            except (OSError, TimeoutError):
+                self.client.close()
+                raise ValueError(f"Dask scheduler '{address}' has no worker (waited {timeout:g} s)") from None
+        self.address = self.client.scheduler.address
+        self.n_workers = len(self.client.scheduler_info().get("workers", {}))
+
+    def describe(self) -> dict:
+        return {"executor": self.name, "workers": self.n_workers, "scheduler": self.address}
+
+    def map(self, fn, shared, tasks, on_result):
+        from distributed import as_completed
+        tasks = list(tasks)
+        if not tasks:
+            return
+        # the shared object goes to every worker once (not once per task)
+        shared_f = self.client.scatter(shared, broadcast=True, hash=False)
+        stamp = time.time_ns()
+        futs = [self.client.submit(fn, shared_f, task, pure=False, retries=self.retries, key=f"ehsa-{stamp}-{i}")
+                for i, task in enumerate(tasks)]
+        index = {f.key: i for i, f in enumerate(futs)}
+        try:
+            for fut, res in as_completed(futs, with_results=True):
+                on_result(index[fut.key], res)
+        finally:
+            for f in futs:
+                f.release()
+            shared_f.release()
+
+    def close(self):
+        pass
+
+    def describe(self) -> dict:
+        return {"executor": self.name, "workers": self.n_workers}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class InProcess(Executor):
+    """The tasks in order, in this process."""
+
+    name = "in-process"
+
+    def map(self, fn, shared, tasks, on_result):
+        for i, task in enumerate(tasks):
+            on_result(i, fn(shared, task))
+
+
+def _import_distributed():
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValueError(DASK_MISSING) from None
+    return distributed
+
+
+class DaskExecutor(Executor):
+    """Tasks on a Dask cluster: a new local one (``scheduler=None``) or an existing scheduler.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler, ``tcp://HOST:PORT``.
+    workers : int, optional
+        Worker processes of the local cluster (default: one per core).  Ignored with ``scheduler``.
+    timeout : float
+        Seconds to wait for the scheduler to answer (and for the first worker).
+    retries : int
+        Re-runs of a task that raised (a worker that *dies* is handled by the scheduler itself, which
+        moves its tasks to the others).
+    """
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout: float = 10.0,
+                 retries: int = 2):
+        _import_distributed()
+        import logging
+
+        from distributed import Client, LocalCluster
+        self.cluster = None
+        self.retries = int(retries)
+        if scheduler is None:
+            n = int(workers) if workers else max(1, os.cpu_count() or 1)
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster, timeout=timeout)
+            self.name = "dask-local"
+        else:
+            address = str(scheduler)
+            try:
+                self.client = Client(address, timeout=timeout)
+            except (OSError, TimeoutError) as exc:
+                msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise ValueError(f"Dask scheduler '{address}' is unreachable: {msg}") from None
+            self.name = "dask-scheduler"
+            try:
+                self.client.wait_for_workers(1, timeout=timeout)
+            except (OSError, TimeoutError):
+                self.client.close()
+                raise ValueError(f"Dask scheduler '{address}' has no worker (waited {timeout:g} s)") from None
+        self.address = self.client.scheduler.address
+        self.n_workers = len(self.client.scheduler_info().get("workers", {}))
+
+    def describe(self) -> dict:
+        return {"executor": self.name, "workers": self.n_workers, "scheduler": self.address}
+
+    def map(self, fn, shared, tasks, on_result):
+        from distributed import as_completed
+        tasks = list(tasks)
+        if not tasks:
+            return
+        # the shared object goes to every worker once (not once per task)
+        shared_f = self.client.scatter(shared, broadcast=True, hash=False)
+        futs = {}
+        for i, task in enumerate(tasks):
+            f = self.client.submit(fn, shared_f, task, pure=False, retries=self.retries, key=f"ehsa-task-{i}-{time.time_ns()}")
+            futs[f.key] = i
+        try:
+            for fut, res in as_completed(list(_ for _ in self._futures(futs)), with_results=True):
+                on_result(futs[fut.key], res)
+        finally:
+            for f in list(self._live):
+                f.release()
+            self._live = []
+            shared_f.release()
+
+    def _futures(self, futs):
+        from distributed import Future
+        self._live = [Future(k, self.client) for k in futs]
+        return self._live
+
+    def close(self):
+        try:
+            self.client.close()
+        finally:
+            if self.cluster is not None:
+                self.cluster.close()
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> Executor:
+    """The executor for ``--workers K`` / ``--scheduler tcp://HOST:PORT`` (neither: in this process).
+
+    ``workers=0`` asks for a local Dask cluster sized to the machine.  Raises ``ValueError`` (one line)
+    when Dask is missing or the scheduler cannot be reached.
+    """
+    if scheduler is not None:
+        if not str(scheduler).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+            raise ValueError(f"scheduler '{scheduler}' is not an address; expected tcp://HOST:PORT")
+        return DaskExecutor(scheduler=scheduler, timeout=timeout)
+    if workers is None or workers == 1:
+        return InProcess()
+    if workers < 0:
+        raise ValueError(f"workers = {workers} must be ≥ 0 (0: one per core)")
+    return DaskExecutor(workers=workers or None, timeout=timeout)
