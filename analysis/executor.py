@@ -98,7 +98,7 @@ class DaskExecutor(Executor):
         if scheduler is None:
             n = int(workers) if workers else max(1, os.cpu_count() or 1)
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+                                        dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster, timeout=timeout)
             self.name = "dask-local"
         else:
@@ -198,7 +198,7 @@ class DaskExecutor(Executor):
         if scheduler is None:
             n = int(workers) if workers else max(1, os.cpu_count() or 1)
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+                                        dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster, timeout=timeout)
             self.name = "dask-local"
         else:

@@ -46,6 +46,9 @@ from .requirements import load_requirements
 __all__ = ["requirement_limits", "run_montecarlo", "summarise", "first_order", "yield_interval", "to_markdown"]
 
 DEFAULT_CHUNK = 4
+# |null bias| limit when the tolerance file sets none: 5 % of the 10 mA rated current (assumption: the thesis
+# states no null-bias limit; the shipped tolerance file repeats it with its reason)
+DEFAULT_NULL_BIAS_MA = 0.5
 # (figure, direction, requirement key): ">=" a minimum, "<=" a maximum, "abs<=" a limit on |figure|
 _REQUIREMENTS = (("bandwidth_hz", ">=", "bandwidth_hz_min"), ("phase_margin_deg", ">=", "phase_margin_deg_min"),
                  ("gain_margin_db", ">=", "gain_margin_db_min"), ("inlet_flow_lpm", "<=", "inlet_flow_lpm_max"),
@@ -57,7 +60,7 @@ def requirement_limits(tolerances: ToleranceSet | None = None, requirements_file
     req = load_requirements(requirements_file)
     lim = {"bandwidth_hz_min": req.bandwidth_hz, "phase_margin_deg_min": req.phase_margin_deg,
            "gain_margin_db_min": req.gain_margin_db, "inlet_flow_lpm_max": req.inlet_flow_lpm_max,
-           "stall_force_n_min": req.stall_force_min}
+           "stall_force_n_min": req.stall_force_min, "null_bias_ma_max": DEFAULT_NULL_BIAS_MA}
     if tolerances is not None:
         lim.update(tolerances.requirements)
     return lim
@@ -254,7 +257,7 @@ def _identity(n, seed, tolerances, chunk, conditions, opts, nonlinear, pvecs) ->
 def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, seed: int = 0,
                    executor: Executor | None = None, nonlinear: bool = False, out=None, resume: bool = False,
                    chunk_size: int = DEFAULT_CHUNK, progress=None, requirements_file=None,
-                   limits: dict | None = None) -> dict:
+                   limits: dict | None = None, propagate: bool = True) -> dict:
     """Run a Monte Carlo campaign and return its report (a JSON-ready dict).
 
     Parameters
@@ -280,6 +283,8 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
         Stream for the progress bar (None: none).
     requirements_file : path, optional
         Sizing requirements TOML (default: the shipped one); ``limits`` overrides both.
+    propagate : bool
+        Also the first-order propagation through the AD sensitivities (``first_order``; a few seconds).
     """
     tol = tolerances if isinstance(tolerances, ToleranceSet) else load_tolerances(tolerances)
     if not isinstance(chunk_size, int) or chunk_size < 1:
@@ -343,7 +348,7 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
     figures = {k: np.concatenate([np.asarray(done[c["index"]][k], dtype=bool if k == "converged" else float)
                                   for c in chunks]) for k in keys}
     report = summarise(figures, draws, tol, lim)
-    prop = first_order(tol, conditions, opts)
+    prop = first_order(tol, conditions, opts) if propagate else {}
     for fig, r in prop.items():
         y = figures[fig][np.isfinite(figures[fig])]
         r["sample_mean"] = float(y.mean()) if y.size else None
