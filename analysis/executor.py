@@ -132,118 +132,12 @@ class DaskExecutor(Executor):
                 for i, task in enumerate(tasks)]
         index = {f.key: i for i, f in enumerate(futs)}
         try:
-            for fut, res in as_completed(futs, with_results=True):
-                on_result(index[fut.key], res)
+            for fut in as_completed(futs):
+                on_result(index[fut.key], fut.result())
         finally:
             for f in futs:
                 f.release()
             shared_f.release()
-
-    def close(self):
-        pass
-
-    def describe(self) -> dict:
-        return {"executor": self.name, "workers": self.n_workers}
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-
-class InProcess(Executor):
-    """The tasks in order, in this process."""
-
-    name = "in-process"
-
-    def map(self, fn, shared, tasks, on_result):
-        for i, task in enumerate(tasks):
-            on_result(i, fn(shared, task))
-
-
-def _import_distributed():
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise ValueError(DASK_MISSING) from None
-    return distributed
-
-
-class DaskExecutor(Executor):
-    """Tasks on a Dask cluster: a new local one (``scheduler=None``) or an existing scheduler.
-
-    Parameters
-    ----------
-    scheduler : str, optional
-        Address of a running scheduler, ``tcp://HOST:PORT``.
-    workers : int, optional
-        Worker processes of the local cluster (default: one per core).  Ignored with ``scheduler``.
-    timeout : float
-        Seconds to wait for the scheduler to answer (and for the first worker).
-    retries : int
-        Re-runs of a task that raised (a worker that *dies* is handled by the scheduler itself, which
-        moves its tasks to the others).
-    """
-
-    def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout: float = 10.0,
-                 retries: int = 2):
-        _import_distributed()
-        import logging
-
-        from distributed import Client, LocalCluster
-        self.cluster = None
-        self.retries = int(retries)
-        if scheduler is None:
-            n = int(workers) if workers else max(1, os.cpu_count() or 1)
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0", silence_logs=logging.ERROR)
-            self.client = Client(self.cluster, timeout=timeout)
-            self.name = "dask-local"
-        else:
-            address = str(scheduler)
-            try:
-                self.client = Client(address, timeout=timeout)
-            except (OSError, TimeoutError) as exc:
-                msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                raise ValueError(f"Dask scheduler '{address}' is unreachable: {msg}") from None
-            self.name = "dask-scheduler"
-            try:
-                self.client.wait_for_workers(1, timeout=timeout)
-            except (OSError, TimeoutError):
-                self.client.close()
-                raise ValueError(f"Dask scheduler '{address}' has no worker (waited {timeout:g} s)") from None
-        self.address = self.client.scheduler.address
-        self.n_workers = len(self.client.scheduler_info().get("workers", {}))
-
-    def describe(self) -> dict:
-        return {"executor": self.name, "workers": self.n_workers, "scheduler": self.address}
-
-    def map(self, fn, shared, tasks, on_result):
-        from distributed import as_completed
-        tasks = list(tasks)
-        if not tasks:
-            return
-        # the shared object goes to every worker once (not once per task)
-        shared_f = self.client.scatter(shared, broadcast=True, hash=False)
-        futs = {}
-        for i, task in enumerate(tasks):
-            f = self.client.submit(fn, shared_f, task, pure=False, retries=self.retries, key=f"ehsa-task-{i}-{time.time_ns()}")
-            futs[f.key] = i
-        try:
-            for fut, res in as_completed(list(_ for _ in self._futures(futs)), with_results=True):
-                on_result(futs[fut.key], res)
-        finally:
-            for f in list(self._live):
-                f.release()
-            self._live = []
-            shared_f.release()
-
-    def _futures(self, futs):
-        from distributed import Future
-        self._live = [Future(k, self.client) for k in futs]
-        return self._live
 
     def close(self):
         try:
