@@ -387,8 +387,16 @@ def _progress_line(done, total, rec, stream):
           file=stream, flush=True)
 
 
-def run_envelope(cases=None, processes: int = 2, progress=True, timeout: float = CASE_TIMEOUT) -> dict:
+def _case_task(shared, case):
+    """One case as an executor task (:mod:`analysis.executor`): ``shared`` is unused."""
+    return run_case(case)
+
+
+def run_envelope(cases=None, processes: int = 2, progress=True, timeout: float = CASE_TIMEOUT, executor=None) -> dict:
     """Run the cases (default: the full grid) over ``processes`` worker processes.
+
+    ``executor`` (an :class:`analysis.executor.Executor`, e.g. a Dask cluster: ``ehsa envelope --scheduler``)
+    runs the cases there instead; the per-case wall-clock ``timeout`` applies to the local pool only.
 
     Returns ``{"cases": [...], "summary": {...}, "criteria": {...}}``; each case
     carries its inputs, ``worst`` figures, ``failures`` and ``passed``.
@@ -408,7 +416,9 @@ def run_envelope(cases=None, processes: int = 2, progress=True, timeout: float =
         if stream:
             _progress_line(done, len(cases), rec, stream)
 
-    if processes == 1 or len(cases) <= 1:
+    if executor is not None:
+        executor.map(_case_task, None, cases, finish)
+    elif processes == 1 or len(cases) <= 1:
         for i, c in enumerate(cases):
             finish(i, run_case(c))
     else:

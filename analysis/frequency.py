@@ -517,6 +517,11 @@ def _worker(task):
     return _json_safe(pt)
 
 
+def _point_task(shared, task):
+    """One point as an executor task (:mod:`analysis.executor`): ``shared`` is unused."""
+    return _worker(task)
+
+
 class _Progress:
     """A dependency-free progress bar on stderr (redrawn in place on a terminal, every 10 % otherwise)."""
 
@@ -553,7 +558,8 @@ class _Progress:
 
 def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model_options: dict | None = None,
                  fit: FitSettings | None = None, start: str | None = None, workers: int = 2,
-                 cache_dir: str | os.PathLike | None = ".ehsa_cache", progress: bool = True) -> list[dict]:
+                 cache_dir: str | os.PathLike | None = ".ehsa_cache", progress: bool = True,
+                 executor=None) -> list[dict]:
     """Run every (case, frequency) sine test, in parallel, with the on-disk cache.
 
     Parameters
@@ -564,6 +570,9 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
         Processes (1 = in this process, no pool).
     cache_dir : path or None
         Cache directory (``None`` disables the cache).
+    executor : analysis.executor.Executor, optional
+        Run the points on it (e.g. a Dask cluster, ``ehsa sweep --scheduler``) instead of the local pool
+        of ``workers`` processes.
 
     Returns
     -------
@@ -611,7 +620,9 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
     if todo:
         # longest first (high frequencies take the most integrator steps) for a balanced pool
         todo.sort(key=lambda tk: -tk[1])
-        if workers == 1 or len(todo) == 1:
+        if executor is not None:
+            executor.map(_point_task, None, todo, lambda i, pt: finish(todo[i], pt))
+        elif workers == 1 or len(todo) == 1:
             for task in todo:
                 finish(task, _worker(task))
         else:

@@ -27,13 +27,22 @@ def add_parser(sub):
     p.add_argument("--quick", action="store_true", help="a representative subset of 8 cases instead of the full grid")
     p.add_argument("--processes", type=_positive_int, default=2, metavar="N", help="worker processes (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (they show only on a terminal anyway)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the cases on an existing Dask cluster (needs the 'cluster' extra) instead of --processes")
     return p
 
 
 def run(args) -> int:
     from analysis.envelope import _json_safe, envelope_cases, quick_cases, run_envelope, write_report
     cases = quick_cases() if args.quick else envelope_cases()
-    report = run_envelope(cases, processes=args.processes, progress=sys.stderr if show_progress(args) else False)
+    from analysis.executor import make_executor
+    ex = make_executor(scheduler=args.scheduler) if args.scheduler else None      # unreachable: ValueError, exit 2
+    try:
+        report = run_envelope(cases, processes=args.processes, progress=sys.stderr if show_progress(args) else False,
+                              executor=ex)
+    finally:
+        if ex is not None:
+            ex.close()
     files = write_report(report, args.out)
     s = report["summary"]
     if args.json:

@@ -62,6 +62,8 @@ def add_parser(sub):
     add_campaign_args(p)
     p.add_argument("--out", default="out/sweep", metavar="DIR")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the points on an existing Dask cluster (needs the 'cluster' extra) instead of --workers")
     return p
 
 
@@ -93,8 +95,16 @@ def run_cases(args):
     a0 = 5.0 if 5.0 in args.amplitudes else args.amplitudes[0]
     t0 = 20.0 if 20.0 in args.temperatures else args.temperatures[0]
     p0 = 17.0 if 17.0 in args.pressures else args.pressures[0]
-    results = run_campaign(cases, frequencies_from(args), params=params, workers=args.workers,
-                           cache_dir=None if args.no_cache else args.cache_dir, progress=show_progress(args))
+    from analysis.executor import make_executor
+    scheduler = getattr(args, "scheduler", None)
+    ex = make_executor(scheduler=scheduler) if scheduler else None      # unreachable: ValueError, exit 2
+    try:
+        results = run_campaign(cases, frequencies_from(args), params=params, workers=args.workers,
+                               cache_dir=None if args.no_cache else args.cache_dir, progress=show_progress(args),
+                               executor=ex)
+    finally:
+        if ex is not None:
+            ex.close()
     return cases, results, (a0, t0, p0)
 
 

@@ -152,3 +152,22 @@ def test_an_unreachable_scheduler_is_one_clear_value_error():
     with pytest.raises(ValueError, match=rf"Dask scheduler 'tcp://127.0.0.1:{port}' is unreachable") as exc:
         make_executor(scheduler=f"tcp://127.0.0.1:{port}", timeout=2.0)
     assert len(str(exc.value).splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_envelope_and_sweep_run_on_the_cluster_with_the_local_results(cluster):
+    from analysis.envelope import quick_cases, run_envelope
+    from analysis.frequency import run_campaign, thesis_cases
+    cases = quick_cases()[:2]
+    loc = run_envelope(cases, processes=1, progress=False)
+    with make_executor(scheduler=cluster.address) as ex:
+        rem = run_envelope(cases, progress=False, executor=ex)
+        fc = thesis_cases((5.0,), (20.0,), (17.0,))[:1]
+        sw = run_campaign(fc, [10.0, 50.0], workers=1, cache_dir=None, progress=False, executor=ex)
+    for a, b in zip(loc["cases"], rem["cases"]):
+        assert a["label"] == b["label"] and a["passed"] == b["passed"] and a["worst"] == b["worst"]
+    sl = run_campaign(fc, [10.0, 50.0], workers=1, cache_dir=None, progress=False)
+    assert [p.get("ok") for p in sw[0]["points"]] == [True, True]
+    def strip(pts):
+        return [{k: v for k, v in p.items() if k != "wall_s"} for p in pts]
+    assert strip(sw[0]["points"]) == strip(sl[0]["points"])
