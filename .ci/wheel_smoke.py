@@ -138,6 +138,25 @@ def main(argv=None) -> int:
         assert (work / "val" / "report.md").exists() and (work / "val" / "report.html").exists()
         r = run([ehsa, "size", "--no-nonlinear", "--json", "--out", "size"], cwd=work, env=env, ok=(0, 1))
         assert json.loads(r.stdout)["success"] is True            # reads design/requirements_default.toml
+        # the commands of this round, from the installed wheel: regimes, the envelope margin report, the FMU
+        # (its C templates are package data) and a tiny Monte Carlo campaign
+        r = run([ehsa, "bode", "--loop", "open", "--regime", "describing", "--amplitude", "0.2", "--json", "--out",
+                 "bode_df"], cwd=work, env=env)
+        d = json.loads(r.stdout)
+        assert d["regime"] == "describing" and d["amplitude"] == 0.2 and d["gain_margin_db"] > 0
+        r = run([ehsa, "report", "margins", "--quick", "--regimes", "rest,sliding", "--workers", "1", "--json",
+                 "--out", "rep"], cwd=work, env=env)
+        d = json.loads(r.stdout)
+        assert d["n_evaluations"] == 18 and d["targets"]["phase_margin_deg"]["worst"] is not None
+        assert (work / "rep" / "margins_envelope.html").exists()
+        run([ehsa, "export", "fmu", "--out", "ehsa.fmu"], cwd=work, env=env, timeout=900)
+        import zipfile
+        with zipfile.ZipFile(work / "ehsa.fmu") as z:
+            names = z.namelist()
+        assert "modelDescription.xml" in names and any(n.startswith("binaries/linux64/") for n in names), names
+        r = run([ehsa, "montecarlo", "--samples", "4", "--seed", "3", "--json", "--out", "mc"], cwd=work, env=env)
+        d = json.loads(r.stdout)
+        assert d["samples"] == 4 and {"yield", "yield_ci", "pass_fraction", "percentiles"} <= set(d)
         r = run([ehsa, "simulate", "--t-end", "-1"], cwd=work, env=env, ok=(2,))
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
         if any(work.rglob("*.py")) or (work / "bench").exists():
