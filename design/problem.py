@@ -638,6 +638,8 @@ class SizingProblem:
         poles recomputed at every corner).  A far-off corner such as −40 °C is not solved from the registry
         design directly: there the thesis design barely moves (its stall force is about its cage preload).
         Iterations, evaluations and times add up in ``result.stats``; ``stats["stages"]`` has each stage's.
+        A warm-started stage that fails is solved again cold from the same start (``retry: "cold"`` in its
+        stage record).
         """
         staged = (x0 is None) if staged is None else bool(staged)
         if not staged:
@@ -668,6 +670,9 @@ class SizingProblem:
                 xs[sub.blocks["fbw"]] = fbw
             rs = sub._solve(xs, warm=d is not None)
             stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status))
+            if not rs.success and xs is not None:      # the warm start can stall (small barrier): retry cold
+                rs = sub._solve(xs, warm=False)
+                stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status, retry="cold"))
             if rs.success:
                 d = rs.aux["x"][:nd]
                 fbw = None if self.objective == "bandwidth" else rs.aux["x"][sub.blocks["fbw"]]
@@ -676,6 +681,11 @@ class SizingProblem:
             xl[self.blocks["fbw"]] = fbw
         res = self._solve(xl, warm=xl is not None)
         stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status))
+        if not res.success and xl is not None:
+            # a warm start (μ_init 1e-5 at the previous stage's design) can stall in a narrow valley -- which
+            # one depends on round-off in the start point; the same start with Ipopt's default barrier does not
+            res = self._solve(xl, warm=False)
+            stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status, retry="cold"))
         tot = lambda key: sum(s_[key] for s_ in stages)
         evals = {}
         for s_ in stages:
