@@ -331,6 +331,7 @@ T2 = time.perf_counter()
 res.to_csv(sys.argv[1] + "/timeseries.csv")
 T3 = time.perf_counter()
 from analysis.plots import dashboard
+import matplotlib.figure, matplotlib.backends.backend_agg    # what dashboard() imports on its first call
 T4 = time.perf_counter()
 dashboard(res, sys.argv[1] + "/dashboard.png")
 T5 = time.perf_counter()
@@ -363,7 +364,8 @@ def cli_cold(rounds=3) -> dict:
                 phases.append([float(v) for v in q.stdout.split()])
     ph = np.median(np.array(phases), axis=0) if phases else [float("nan")] * 5
     keys = ("imports (numpy, casadi, analysis)", "simulate() incl. model build, equilibrium, cached integrator load",
-            "CSV of 48 columns × 10 001 rows", "import matplotlib (analysis.plots)", "dashboard PNG (8 panels)")
+            "CSV of 48 columns × 10 001 rows", "import matplotlib (Figure + Agg canvas, on the first dashboard)",
+            "dashboard PNG (8 panels, display-decimated)")
     return {"command": "python -m ehsa simulate --out DIR (1-s 1.5 mm step, defaults)",
             "wall": {"median": float(np.median(walls)), "min": float(min(walls)), "max": float(max(walls)),
                      "n": len(walls)},
