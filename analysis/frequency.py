@@ -32,6 +32,12 @@ integrator at ≈ 0.006 Hz, has a residue of ≈ 1 % and is absorbed by the tren
 terms of the fit) and then fit over ``max(fit_periods, ceil(min_fit·f))``
 whole periods (default 3 periods and at least 20 ms).  The jet-pipe mode, with
 no rod and no loop, uses 2 periods / 5 ms for both (:func:`default_fit`).
+In the closed mode a shorter skip, ``max(1 period, min_skip)``, is taken where
+the response has measurably settled: every single period of that fit window
+has the same x_volt/V_set ratio as its first to ``SETTLE_TOL`` = 1e-6
+(relative); otherwise the fixed skip is used (``_closed_loop_run``; each point
+records which in ``settle``).  On the thesis base case this shortens the
+points below ≈ 2.4 Hz (8 → 4 periods) and changes their ratio by ≤ 1e-7.
 
 The fit is a least-squares fit of ``a·cos + b·sin + c + d·t`` on a grid of
 ``points_per_period`` (default 40, ≥ 20) samples per period, so a slow drift
@@ -187,6 +193,65 @@ def _linear_start(op, input_name, amplitude, w):
     return op.x0 + dx, op.z0 + dz
 
 
+#: Settle detection of the closed-mode sine test (see :func:`_closed_loop_run`): the fundamental ratio of
+#: every single period of a candidate fit window must agree with that of its first period to this
+#: relative tolerance for the shortened skip to be taken.
+SETTLE_TOL = 1e-6
+#: Periods at least skipped before a settled window may start (and never less than ``min_skip``).
+SETTLE_MIN_PERIODS = 1
+
+
+class _Joined:
+    """Signals of two consecutive runs joined on one time axis (the second starts where the first ended)."""
+
+    def __init__(self, first, second, t_shift):
+        self._a, self._b = first, second
+        self.t = np.concatenate([first.t, second.t[1:] + t_shift])
+        self._cache = {}
+
+    def __getitem__(self, name):
+        if name not in self._cache:
+            self._cache[name] = np.concatenate([self._a[name], self._b[name][1:]])
+        return self._cache[name]
+
+
+def _period_ratios(t, y_in, y_out, w, N, periods):
+    """Fundamental ratio Y_out/Y_in of each single period ``j`` in ``periods`` (N samples a period)."""
+    out = []
+    for j in periods:
+        sl = slice(j * N, (j + 1) * N)
+        Yi, _ = _fit_smooth(t[sl], y_in[sl], w)
+        Yo, _ = _fit_smooth(t[sl], y_out[sl], w)
+        out.append(Yo / Yi)
+    return np.array(out)
+
+
+def _closed_loop_run(run, initial, w, N, n_skip, n_fit, fit, f):
+    """The closed-mode sine run with settle detection; returns (result, periods skipped, settle record).
+
+    The fixed criterion skips ``n_skip`` periods (``FitSettings.windows``: max(5 periods, 50 ms)) before
+    the fit window of ``n_fit`` periods.  Where that skip is long against the loop's own transients (a
+    few ms to ≈ 0.2 s: at low frequency 5 periods are seconds), the run first goes only to
+    ``k = max(SETTLE_MIN_PERIODS, ceil(min_skip·f))`` periods plus the fit window, and takes the window
+    [k, k + n_fit) if it is already periodic: the x_volt/V_set ratio of each of its single periods
+    equals that of its first period within ``SETTLE_TOL`` (relative).  Otherwise the run continues (from
+    its last state) to the fixed skip, and the window is the fixed one — the result of the fixed
+    criterion.  The detection can only shorten the skip where the response has measurably settled.
+    """
+    k = max(int(SETTLE_MIN_PERIODS), int(math.ceil(fit.min_skip * f - 1e-9)))
+    if n_fit < 2 or k >= n_skip:
+        return run(n_skip + n_fit, initial), n_skip, {"criterion": "fixed", "periods_skipped": n_skip}
+    first = run(k + n_fit, initial)
+    R = _period_ratios(first.t, first["v_set"], first["x_volt"], w, N, range(k, k + n_fit))
+    spread = float(np.max(np.abs(R - R[0])) / abs(R[0]))
+    if spread <= SETTLE_TOL:
+        return first, k, {"criterion": "settled", "periods_skipped": k, "period_spread": spread}
+    rest = run(n_skip - k, first.final_state())
+    joined = _Joined(first, rest, first.t[-1])
+    return joined, n_skip, {"criterion": "fixed (not settled)", "periods_skipped": n_skip,
+                            "period_spread_at_short_skip": spread}
+
+
 def response_point(f_hz, amplitude, conditions: Conditions | None = None, params: ParameterSet | None = None,
                    mode: str = "closed", model_options: dict | None = None, fit: FitSettings | None = None,
                    start: str | None = None) -> dict:
@@ -242,9 +307,13 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
         if start == "linear":
             op = operating_point(conditions, params, drive="closed", model_options=model_options)
             initial = _linear_start(op, "x_set_c0", a / G, w)   # ∂f/∂c0 = ∂f/∂x_set
-        res = simulate(Sine(a / G, f), t_end=t_end, conditions=conditions, params=params, dt_out=dt,
-                       rtol=fit.rtol, atol=fit.atol, model_options=model_options, initial=initial,
-                       scenario=f"sine {f:g} Hz")
+        res, n_skip, settle = _closed_loop_run(
+            lambda periods, init: simulate(Sine(a / G, f), t_end=periods / f, conditions=conditions, params=params,
+                                           dt_out=dt, rtol=fit.rtol, atol=fit.atol, model_options=model_options,
+                                           initial=init, scenario=f"sine {f:g} Hz"),
+            initial, w, N, n_skip, n_fit, fit, f)
+        out["settle"] = settle
+        out["t_sim"] = t_end = (n_skip + n_fit) / f
     else:
         drive = "open" if mode == "open" else "current"
         op = operating_point(conditions, params, drive=drive, model_options=model_options)

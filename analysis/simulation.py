@@ -554,6 +554,14 @@ class SimulationResult:
     def names(self):
         return list(self.signals)
 
+    def final_state(self):
+        """(x, z) at the last output point in the scaled units of ``simulate(initial=...)``: the start of
+        a run that continues this one (a new IDAS start, as at every chunk boundary)."""
+        sig = self.signals
+        if hasattr(sig, "_X"):
+            return np.array(sig._X[:, -1]), np.array(sig._Z[:, -1])
+        raise ValueError("final_state needs a result of simulate() (its scaled states)")
+
     def to_csv(self, path, names=None):
         """Write t and the signals (SI) to CSV, atomically."""
         from .io import atomic_write_text
