@@ -398,7 +398,9 @@ def campaign(workers=2, points=40, log=None) -> dict:
         out["steady_state_criterion"] = (
             f"each frequency f: skip max({fit.skip_periods:g} periods, {fit.min_skip:g} s) from the equilibrium, "
             f"then fit max({fit.fit_periods} periods, {fit.min_fit:g} s) of whole periods "
-            f"({fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g})")
+            f"({fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g}); "
+            f"the skip is shortened to max({FR.SETTLE_MIN_PERIODS} period, {fit.min_skip:g} s) where every period "
+            f"of that fit window has the same x_volt/V_set ratio to {FR.SETTLE_TOL:g} (settle detection)")
         out["cases"] = len(FR.thesis_cases())
     except ImportError:  # pragma: no cover
         pass
