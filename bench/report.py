@@ -228,6 +228,21 @@ def speed_section(res) -> list:
               f"`{cp['command']}`: {_s(cp['wall_s'])} wall, {_s(cp['cpu_children_s'])} CPU in the workers "
               f"(return code {cp['returncode']}; threshold {cp['threshold_s']:g} s). Steady-state criterion: "
               f"{cp.get('steady_state_criterion', '–')}.", ""]
+    ca = c.get("campaign_accuracy", {})
+    if ca.get("cases"):
+        L += ["Accuracy of the campaign's closed-loop ratio against a tight reference (every 2nd thesis "
+              "frequency; |CL/CL_ref − 1| of the complex ratio; CPU of the sine tests in this process):", "",
+              "| case | variant | CPU [s] | max error | median error | max phase error [°] | worst at [Hz] |",
+              "|---|---|---|---|---|---|---|"]
+        for cs in ca["cases"]:
+            for r in cs["rows"]:
+                if "cl_error_max" not in r:
+                    L.append(f"| {cs['case']} | {r['variant']} | {_s(r['cpu_s'])} | – | – | – | – |")
+                    continue
+                L.append(f"| {cs['case']} | {r['variant']} | {_s(r['cpu_s'])} | {r['cl_error_max']:.2e} | "
+                         f"{r['cl_error_median']:.2e} | {r['phase_error_max_deg']:.2e} | {r['worst_f_hz']:.4g} |")
+        L += ["", "The campaign keeps rtol 1e-6: rtol 1e-4 loses accuracy at −40 °C and rtol 1e-5 raises the median "
+              "error there (compare the rows); the settle detection leaves the errors unchanged.", ""]
     L += _misses(res)
     return L
 
@@ -289,18 +304,23 @@ def _misses(res) -> list:
         ph = t.get("phases_s") or {}
         out.append(f"- **`ehsa simulate`: {_s(t['value'])} against ≤ 1.5 s.** Phases: "
                    + "; ".join(f"{k} {_s(v)}" for k, v in ph.items())
-                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text) and "
-                     "the matplotlib dashboard (import and rendering, analysis/plots.py and ehsa/cli/simulate.py, "
-                     "not changed here) take most of it.")
+                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text, "
+                     "≈ 0.1 s of it evaluating the 43 output signals) and the matplotlib dashboard (its import "
+                     "alone ≈ 0.35–0.45 s CPU; drawing with display-decimated traces and no tight_layout) take "
+                     "most of it; on this shared machine the wall time is 2–3× the CPU time.")
     t = tg.get("campaign")
     if t and not t["met"]:
         cp = c.get("campaign", {})
         n = 40 * (cp.get("cases") or 11)
         out.append(f"- **Frequency campaign: {_s(t['value'])} against ≤ 60 s** ({_s(cp.get('cpu_children_s'))} CPU "
                    f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test). Every test starts from "
-                   f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: not loosened) through a "
-                   f"transient of at least 50 ms; the high frequencies pay the ringing of the sine scenario above, the "
-                   f"low ones their length (8 s simulated at 1 Hz).")
+                   f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: rtol 1e-4 loses accuracy "
+                   f"at −40 °C, see the accuracy table) through a transient of at least 50 ms; the cost of a test "
+                   f"grows with the periods simulated (≈ 4–9 k IDAS steps a period: the rod's ringing at every "
+                   f"reversal), so the high frequencies (50 ms skip + 20 ms fit = 70 periods at 1 kHz) cost most; "
+                   f"settle detection shortens only the low ones (4 instead of 8 periods simulated below ≈ 2.4 Hz on the "
+                   f"base case); between ≈ 2.4 and 140 Hz the response is still changing by 1e-5…1e-3 per period "
+                   f"after the fixed skip, so no shorter skip is as accurate.")
     if out:
         out = ["### Missed targets: by how much, and where the time goes", ""] + out + [""]
     return out

@@ -267,6 +267,7 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     step("ringing", SP.ringing)
     if cfg["campaign"]:
         step("campaign", lambda: SP.campaign(log=_log))
+        step("campaign_accuracy", lambda: SP.campaign_accuracy(log=_log))
     step("linearisation", lambda: C.linearisation_bode(cfg["lin_rounds"]))
     step("frequency_campaign", lambda: C.frequency_campaign(cfg["freq_idx"], cfg["freq_cases"], log=_log,
                                                                    pool_check=cfg["freq_pool_check"]))
@@ -347,7 +348,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", metavar="CASE", help="run only these cases (build, scenarios, "
                     "tolerance_sweep, smoothing_sensitivity, step_density, jit_sensitivity, methods, fixed_step, linearisation, "
                     "frequency_campaign, ipopt_sizing, profile, input_timing, signal_evaluation, speed_compare, work_precision, "
-                    "cli_cold, ringing, campaign)")
+                    "cli_cold, ringing, campaign, campaign_accuracy)")
     ap.add_argument("--merge", action="store_true", help="with --only: update those cases in the existing "
                     "results.json of the same mode instead of replacing the file")
     ap.add_argument("--render", action="store_true", help="only re-render results.md, the targets, the "

@@ -407,6 +407,51 @@ def campaign(workers=2, points=40, log=None) -> dict:
     return out
 
 
+def campaign_accuracy(cases=((5.0, 20.0), (5.0, -40.0)), every=2, log=None) -> dict:
+    """The campaign's closed-loop ratios against a tight reference, for its criterion and tolerance variants.
+
+    Reference: rtol 1e-8 / atol 1e-9, skip max(10 periods, 0.15 s) (twice the campaign's transient), the
+    same fit.  Variants: the fixed criterion at the campaign's rtol 1e-6 (settle detection off), settle
+    detection at rtol 1e-6 (the default), 1e-5 and 1e-4.  Every ``every``-th of the 40 thesis frequencies;
+    errors are |CL/CL_ref − 1| (complex, so gain and phase together), with the CPU time of each variant.
+    """
+    from analysis import frequency as FR
+    log = log or (lambda *a: None)
+    fs = FR.default_frequencies()[::every]
+    variants = [("reference (rtol 1e-8, skip max(10 periods, 0.15 s))",
+                 FR.FitSettings(skip_periods=10, min_skip=0.15, rtol=1e-8, atol=1e-9), False),
+                ("fixed skip, rtol 1e-6 (round 1)", FR.FitSettings(), False),
+                ("settle detection, rtol 1e-6 (default)", FR.FitSettings(), True),
+                ("settle detection, rtol 1e-5", FR.FitSettings(rtol=1e-5, atol=1e-6), True),
+                ("settle detection, rtol 1e-4", FR.FitSettings(rtol=1e-4, atol=1e-5), True)]
+    out = {"frequencies_hz": [float(f) for f in fs], "cases": []}
+    for amp, temp in cases:
+        case = FR.Case(amp, temp)
+        rows, ref = [], None
+        for label, fit, settle in variants:
+            tol = FR.SETTLE_TOL
+            FR.SETTLE_TOL = tol if settle else -1.0
+            try:
+                c0 = time.process_time()
+                cl = np.array([complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=fit)["cl"])
+                               for f in fs])
+                cpu = time.process_time() - c0
+            finally:
+                FR.SETTLE_TOL = tol
+            if ref is None:
+                ref = cl
+                rows.append({"variant": label, "cpu_s": cpu})
+                continue
+            e = np.abs(cl / ref - 1)
+            rows.append({"variant": label, "cpu_s": cpu, "cl_error_max": float(e.max()),
+                         "cl_error_median": float(np.median(e)),
+                         "phase_error_max_deg": float(np.degrees(np.max(np.abs(np.angle(cl / ref))))),
+                         "worst_f_hz": float(fs[int(np.argmax(e))])})
+            log(f"    {case.label}: {label}: CPU {cpu:.1f} s, max |ΔCL|/|CL| {e.max():.2e}")
+        out["cases"].append({"case": case.label, "rows": rows})
+    return out
+
+
 def ringing(name="sine", t_end=0.106, dt=1e-6, window=3e-3) -> dict:
     """Diagnosis of the sine's step count: the rod's ringing after each collar–seat contact.
 
