@@ -54,6 +54,8 @@ def envelope_decimate(t, y, bins=DISPLAY_BINS):
 
 
 def _figure(figsize):
+    import matplotlib
+    matplotlib.use("Agg")          # as before: callers' pyplot figures (analysis.validation) stay headless
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=figsize)
