@@ -315,9 +315,10 @@ def _misses(res) -> list:
         out.append(f"- **Frequency campaign: {_s(t['value'])} against ≤ 60 s** ({_s(cp.get('cpu_children_s'))} CPU "
                    f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test). Every test starts from "
                    f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: rtol 1e-4 loses accuracy "
-                   f"at −40 °C, see the accuracy table) through a transient of at least 50 ms; the cost of a test "
-                   f"grows with the periods simulated (≈ 4–9 k IDAS steps a period: the rod's ringing at every "
-                   f"reversal), so the high frequencies (50 ms skip + 20 ms fit = 70 periods at 1 kHz) cost most; "
+                   f"at −40 °C, see the accuracy table) through a transient of at least 50 ms. Measured on the base "
+                   f"case (13.1 s CPU for its 40 tests, before the settle detection): 1–10 Hz 5.5 s (8 periods each, "
+                   f"≈ 4.6–9 k IDAS steps a period: the rod rings at every reversal), 10–100 Hz 2.9 s, 100–1000 Hz "
+                   f"4.7 s (50 ms skip + 20 ms fit = 70 periods at 1 kHz); "
                    f"settle detection shortens only the low ones (4 instead of 8 periods simulated below ≈ 2.4 Hz on the "
                    f"base case); between ≈ 2.4 and 140 Hz the response is still changing by 1e-5…1e-3 per period "
                    f"after the fixed skip, so no shorter skip is as accurate.")
