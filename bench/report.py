@@ -68,6 +68,8 @@ def readme_section(res) -> str:
     lines = ["## Performance", "",
              f"Latest `{res['command']}` ({res['machine']['date_utc'][:10]}, commit {m.get('git_commit')}) on "
              f"{_machine_line(m)}; one core"
+             + "".join(f"; cases {', '.join(mg['cases'])} re-run at commit {mg['git_commit']} "
+                       f"({mg['date_utc'][:16].replace('T', ' ')} UTC) and merged" for mg in res.get("merged", []))
              + (" (the machine was shared with other jobs during the run: wall times carry that noise, CPU "
                 "times less)" if shared else "")
              + ". Full tables, tolerances, references and what each solver was given: `bench/results.md`; "
