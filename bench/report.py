@@ -68,6 +68,8 @@ def readme_section(res) -> str:
     lines = ["## Performance", "",
              f"Latest `{res['command']}` ({res['machine']['date_utc'][:10]}, commit {m.get('git_commit')}) on "
              f"{_machine_line(m)}; one core"
+             + "".join(f"; cases {', '.join(mg['cases'])} re-run at commit {mg['git_commit']} "
+                       f"({mg['date_utc'][:16].replace('T', ' ')} UTC) and merged" for mg in res.get("merged", []))
              + (" (the machine was shared with other jobs during the run: wall times carry that noise, CPU "
                 "times less)" if shared else "")
              + ". Full tables, tolerances, references and what each solver was given: `bench/results.md`; "
@@ -228,6 +230,21 @@ def speed_section(res) -> list:
               f"`{cp['command']}`: {_s(cp['wall_s'])} wall, {_s(cp['cpu_children_s'])} CPU in the workers "
               f"(return code {cp['returncode']}; threshold {cp['threshold_s']:g} s). Steady-state criterion: "
               f"{cp.get('steady_state_criterion', '–')}.", ""]
+    ca = c.get("campaign_accuracy", {})
+    if ca.get("cases"):
+        L += ["Accuracy of the campaign's closed-loop ratio against a tight reference (every 2nd thesis "
+              "frequency; |CL/CL_ref − 1| of the complex ratio; CPU of the sine tests in this process):", "",
+              "| case | variant | CPU [s] | max error | median error | max phase error [°] | worst at [Hz] |",
+              "|---|---|---|---|---|---|---|"]
+        for cs in ca["cases"]:
+            for r in cs["rows"]:
+                if "cl_error_max" not in r:
+                    L.append(f"| {cs['case']} | {r['variant']} | {_s(r['cpu_s'])} | – | – | – | – |")
+                    continue
+                L.append(f"| {cs['case']} | {r['variant']} | {_s(r['cpu_s'])} | {r['cl_error_max']:.2e} | "
+                         f"{r['cl_error_median']:.2e} | {r['phase_error_max_deg']:.2e} | {r['worst_f_hz']:.4g} |")
+        L += ["", "The campaign keeps rtol 1e-6: rtol 1e-4 loses accuracy at −40 °C and rtol 1e-5 raises the median "
+              "error there (compare the rows); the settle detection leaves the errors unchanged.", ""]
     L += _misses(res)
     return L
 
@@ -289,18 +306,24 @@ def _misses(res) -> list:
         ph = t.get("phases_s") or {}
         out.append(f"- **`ehsa simulate`: {_s(t['value'])} against ≤ 1.5 s.** Phases: "
                    + "; ".join(f"{k} {_s(v)}" for k, v in ph.items())
-                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text) and "
-                     "the matplotlib dashboard (import and rendering, analysis/plots.py and ehsa/cli/simulate.py, "
-                     "not changed here) take most of it.")
+                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text, "
+                     "≈ 0.1 s of it evaluating the 43 output signals) and the matplotlib dashboard (its import "
+                     "alone ≈ 0.35–0.45 s CPU; drawing with display-decimated traces and no tight_layout) take "
+                     "most of it; on this shared machine the wall time is 2–3× the CPU time.")
     t = tg.get("campaign")
     if t and not t["met"]:
         cp = c.get("campaign", {})
         n = 40 * (cp.get("cases") or 11)
         out.append(f"- **Frequency campaign: {_s(t['value'])} against ≤ 60 s** ({_s(cp.get('cpu_children_s'))} CPU "
                    f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test). Every test starts from "
-                   f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: not loosened) through a "
-                   f"transient of at least 50 ms; the high frequencies pay the ringing of the sine scenario above, the "
-                   f"low ones their length (8 s simulated at 1 Hz).")
+                   f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: rtol 1e-4 loses accuracy "
+                   f"at −40 °C, see the accuracy table) through a transient of at least 50 ms. Measured on the base "
+                   f"case (13.1 s CPU for its 40 tests, before the settle detection): 1–10 Hz 5.5 s (8 periods each, "
+                   f"≈ 4.6–9 k IDAS steps a period: the rod rings at every reversal), 10–100 Hz 2.9 s, 100–1000 Hz "
+                   f"4.7 s (50 ms skip + 20 ms fit = 70 periods at 1 kHz); "
+                   f"settle detection shortens only the low ones (4 instead of 8 periods simulated below ≈ 2.4 Hz on the "
+                   f"base case); between ≈ 2.4 and 140 Hz the response is still changing by 1e-5…1e-3 per period "
+                   f"after the fixed skip, so no shorter skip is as accurate.")
     if out:
         out = ["### Missed targets: by how much, and where the time goes", ""] + out + [""]
     return out

@@ -331,6 +331,7 @@ T2 = time.perf_counter()
 res.to_csv(sys.argv[1] + "/timeseries.csv")
 T3 = time.perf_counter()
 from analysis.plots import dashboard
+import matplotlib.figure, matplotlib.backends.backend_agg    # what dashboard() imports on its first call
 T4 = time.perf_counter()
 dashboard(res, sys.argv[1] + "/dashboard.png")
 T5 = time.perf_counter()
@@ -363,7 +364,8 @@ def cli_cold(rounds=3) -> dict:
                 phases.append([float(v) for v in q.stdout.split()])
     ph = np.median(np.array(phases), axis=0) if phases else [float("nan")] * 5
     keys = ("imports (numpy, casadi, analysis)", "simulate() incl. model build, equilibrium, cached integrator load",
-            "CSV of 48 columns × 10 001 rows", "import matplotlib (analysis.plots)", "dashboard PNG (8 panels)")
+            "CSV of 48 columns × 10 001 rows", "import matplotlib (Figure + Agg canvas, on the first dashboard)",
+            "dashboard PNG (8 panels, display-decimated)")
     return {"command": "python -m ehsa simulate --out DIR (1-s 1.5 mm step, defaults)",
             "wall": {"median": float(np.median(walls)), "min": float(min(walls)), "max": float(max(walls)),
                      "n": len(walls)},
@@ -396,10 +398,57 @@ def campaign(workers=2, points=40, log=None) -> dict:
         out["steady_state_criterion"] = (
             f"each frequency f: skip max({fit.skip_periods:g} periods, {fit.min_skip:g} s) from the equilibrium, "
             f"then fit max({fit.fit_periods} periods, {fit.min_fit:g} s) of whole periods "
-            f"({fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g})")
+            f"({fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g}); "
+            f"the skip is shortened to max({FR.SETTLE_MIN_PERIODS} period, {fit.min_skip:g} s) where every period "
+            f"of that fit window has the same x_volt/V_set ratio to {FR.SETTLE_TOL:g} (settle detection)")
         out["cases"] = len(FR.thesis_cases())
     except ImportError:  # pragma: no cover
         pass
+    return out
+
+
+def campaign_accuracy(cases=((5.0, 20.0), (5.0, -40.0)), every=2, log=None) -> dict:
+    """The campaign's closed-loop ratios against a tight reference, for its criterion and tolerance variants.
+
+    Reference: rtol 1e-8 / atol 1e-9, skip max(10 periods, 0.15 s) (twice the campaign's transient), the
+    same fit.  Variants: the fixed criterion at the campaign's rtol 1e-6 (settle detection off), settle
+    detection at rtol 1e-6 (the default), 1e-5 and 1e-4.  Every ``every``-th of the 40 thesis frequencies;
+    errors are |CL/CL_ref − 1| (complex, so gain and phase together), with the CPU time of each variant.
+    """
+    from analysis import frequency as FR
+    log = log or (lambda *a: None)
+    fs = FR.default_frequencies()[::every]
+    variants = [("reference (rtol 1e-8, skip max(10 periods, 0.15 s))",
+                 FR.FitSettings(skip_periods=10, min_skip=0.15, rtol=1e-8, atol=1e-9), False),
+                ("fixed skip, rtol 1e-6 (round 1)", FR.FitSettings(), False),
+                ("settle detection, rtol 1e-6 (default)", FR.FitSettings(), True),
+                ("settle detection, rtol 1e-5", FR.FitSettings(rtol=1e-5, atol=1e-6), True),
+                ("settle detection, rtol 1e-4", FR.FitSettings(rtol=1e-4, atol=1e-5), True)]
+    out = {"frequencies_hz": [float(f) for f in fs], "cases": []}
+    for amp, temp in cases:
+        case = FR.Case(amp, temp)
+        rows, ref = [], None
+        for label, fit, settle in variants:
+            tol = FR.SETTLE_TOL
+            FR.SETTLE_TOL = tol if settle else -1.0
+            try:
+                c0 = time.process_time()
+                cl = np.array([complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=fit)["cl"])
+                               for f in fs])
+                cpu = time.process_time() - c0
+            finally:
+                FR.SETTLE_TOL = tol
+            if ref is None:
+                ref = cl
+                rows.append({"variant": label, "cpu_s": cpu})
+                continue
+            e = np.abs(cl / ref - 1)
+            rows.append({"variant": label, "cpu_s": cpu, "cl_error_max": float(e.max()),
+                         "cl_error_median": float(np.median(e)),
+                         "phase_error_max_deg": float(np.degrees(np.max(np.abs(np.angle(cl / ref))))),
+                         "worst_f_hz": float(fs[int(np.argmax(e))])})
+            log(f"    {case.label}: {label}: CPU {cpu:.1f} s, max |ΔCL|/|CL| {e.max():.2e}")
+        out["cases"].append({"case": case.label, "rows": rows})
     return out
 
 
