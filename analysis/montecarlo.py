@@ -9,20 +9,23 @@ The kernel holds, for the model variant of the campaign (drive "closed", "open" 
 
 * the equilibrium residual of the closed loop (:func:`analysis.simulation._rootfinders`, rest at
   x_set = 0), from which each worker builds its Newton and KINSOL rootfinders (KINSOL does not serialise);
-* the Jacobians of the closed loop (x_set → x_volt) and of the open loop (v_err → v_fb) at a point
-  (:func:`analysis.linearise._jacobian_function`), eliminated to a state-space model exactly as
-  :func:`analysis.linearise.linearise` does (algebraic variables eliminated, SI states, the bristle state
-  folded into the rod at rest);
+* for each small-signal regime of the campaign (``regimes``: "rest" and "sliding" by default,
+  :func:`analysis.linearise.regime_options`; "sliding" is the model built with ``friction_law="viscous"``,
+  with its own equilibrium residual and state vector): the Jacobians of the closed loop (x_set → x_volt)
+  and of the open loop (v_err → v_fb) at a point (:func:`analysis.linearise._jacobian_function`),
+  eliminated to a state-space model exactly as :func:`analysis.linearise.linearise` does (algebraic
+  variables eliminated, SI states, the bristle state folded into the rod at rest);
 * the signals of a unit at rest (coil currents, jet-pipe inlet flows);
 * the blocked-rod residual of the current-driven model (rootfinders built likewise): at full-scale current
   ±i_max the rod held at the centre, everything else at steady state; the stall force is (P₁ − P₂)·A
   (§2.4), the smaller of the two directions.
 
-Figures of a unit (all at the operating condition of the campaign, the linearisation at rest):
+Figures of a unit (all at the operating condition of the campaign):
 
-``bandwidth_hz``       closed-loop −3 dB bandwidth (:func:`analysis.margins.analyse`)
-``phase_margin_deg``   open-loop phase margin
-``gain_margin_db``     open-loop gain margin
+``bandwidth_hz``       closed-loop −3 dB bandwidth (:func:`analysis.margins.analyse`), worst regime
+``phase_margin_deg``   open-loop phase margin, worst regime
+``gain_margin_db``     open-loop gain margin, worst regime
+``<figure>_<regime>``  each of the three in each regime (e.g. ``gain_margin_db_sliding``)
 ``inlet_flow_lpm``     the larger of the two jet pipes' inlet flows at the null
 ``inlet_flow_pipe1_lpm`` jet pipe 1's inlet flow (the figure the first-order propagation has)
 ``null_bias_ma``       null bias: the mean coil current at rest with zero rod error -- the current that
@@ -54,6 +57,29 @@ FIGURES = ("bandwidth_hz", "phase_margin_deg", "gain_margin_db", "inlet_flow_lpm
            "null_bias_ma", "stall_force_n")
 FIGURE_UNITS = {"bandwidth_hz": "Hz", "phase_margin_deg": "deg", "gain_margin_db": "dB", "inlet_flow_lpm": "l/min",
                 "inlet_flow_pipe1_lpm": "l/min", "null_bias_ma": "mA", "stall_force_n": "N"}
+# the small-signal figures evaluated in each regime (figure_<regime>); the plain name is the worst regime's
+REGIME_FIGURES = ("bandwidth_hz", "phase_margin_deg", "gain_margin_db")
+DEFAULT_REGIMES = ("rest", "sliding")
+for _r in DEFAULT_REGIMES:
+    for _f in REGIME_FIGURES:
+        FIGURE_UNITS[f"{_f}_{_r}"] = FIGURE_UNITS[_f]
+
+
+def figure_names(regimes=DEFAULT_REGIMES) -> tuple:
+    """Figures a kernel of ``regimes`` returns: :data:`FIGURES` plus ``<figure>_<regime>`` of each regime."""
+    return FIGURES + tuple(f"{f}_{r}" for r in regimes for f in REGIME_FIGURES)
+
+
+def check_regimes(regimes) -> tuple:
+    """Validated, de-duplicated tuple of regimes (ValueError naming the bad one and the valid ones)."""
+    from .linearise import REGIMES
+    regimes = tuple(dict.fromkeys(regimes))
+    if not regimes:
+        raise ValueError(f"regimes is empty; valid: {', '.join(REGIMES)}")
+    for r in regimes:
+        if r not in REGIMES:
+            raise ValueError(f"regime '{r}' is unknown; valid: {', '.join(REGIMES)}")
+    return regimes
 _BLOCKED_FIXED = ("x", "v", "x_load", "v_load", "x_cyl", "v_cyl", "z_fr", "y_fb", "yd_fb")
 _CURRENT_STEPS = 4
 
@@ -100,7 +126,8 @@ def _blocked_functions(mi):
     return res, out, free, fixed
 
 
-def build_kernel(conditions: Conditions | None = None, model_options: dict | None = None) -> Kernel:
+def build_kernel(conditions: Conditions | None = None, model_options: dict | None = None,
+                 regimes=DEFAULT_REGIMES) -> Kernel:
     """Serialise the Functions of one campaign's model variant (built once, on the client).
 
     Parameters
@@ -109,11 +136,16 @@ def build_kernel(conditions: Conditions | None = None, model_options: dict | Non
         Fluid (structural) -- temperature and pressures travel in each unit's parameter vector.
     model_options : dict
         Structural options for ``get_model`` (e.g. ``include_load``).
+    regimes : sequence of {"rest", "sliding"}
+        Small-signal regimes of the margins and bandwidth (:func:`analysis.linearise.regime_options`):
+        each gets its own equilibrium residual and loop Jacobians ("sliding": the model built with
+        ``friction_law="viscous"``, its own state vector).
     """
-    from .linearise import _jacobian_function
+    from .linearise import _jacobian_function, regime_options
 
     conditions = Conditions() if conditions is None else conditions
     opts = dict(model_options or {})
+    regimes = check_regimes(regimes)
     mc = get_model(drive="closed", fluid=conditions.fluid, **opts)
     mo = get_model(drive="open", fluid=conditions.fluid, **opts)
     mi = get_model(drive="current", fluid=conditions.fluid, **opts)
@@ -122,13 +154,30 @@ def build_kernel(conditions: Conditions | None = None, model_options: dict | Non
     ps = conditions.apply(ParameterSet())
     x0, z0 = equilibrium(mc, ps, mc.input_vector())
     res = _rootfinders(mc)[0]
-    jac_c = _jacobian_function(mc, ("x_volt",))
-    jac_o = _jacobian_function(mo, ("v_fb",))
     sig_names = ["i_sv1", "i_sv2", "q_in1", "q_in2", "x"] if mc.n_jet_pipes > 1 else ["i_sv", "i_sv", "q_supply",
                                                                                       "q_supply", "x"]
     sig = ca.Function("mc_signals", [mc.x, mc.z, mc.u, mc.p, mc.t], [ca.vertcat(*[mc.signals[n] for n in sig_names])])
     bres, bout, free, fixed = _blocked_functions(mi)
-    blobs = {"eq_res": res, "jac_closed": jac_c, "jac_open": jac_o, "signals": sig, "blk_res": bres, "blk_dp": bout}
+    blobs = {"eq_res": res, "signals": sig, "blk_res": bres, "blk_dp": bout}
+    reg_meta = {}
+    for r in regimes:
+        ro = regime_options(r, opts)
+        if ro == opts:                              # the campaign's own model (rest)
+            rc, rmo, rx0, rz0 = mc, mo, x0, z0
+        else:
+            rc = get_model(drive="closed", fluid=conditions.fluid, **ro)
+            rmo = get_model(drive="open", fluid=conditions.fluid, **ro)
+            rx0, rz0 = equilibrium(rc, ps, rc.input_vector())
+            blobs[f"eq_{r}_res"] = _rootfinders(rc)[0]
+        blobs[f"jac_closed_{r}"] = _jacobian_function(rc, ("x_volt",))
+        blobs[f"jac_open_{r}"] = _jacobian_function(rmo, ("v_fb",))
+        reg_meta[r] = {"state_names": list(rc.state_names), "state_scale": [float(v) for v in rc.state_scale],
+                       "u_closed": [float(v) for v in rc.input_vector()],
+                       "u_open": [float(v) for v in rmo.input_vector(v_err_in=0.0)],
+                       "closed_inputs": list(rc.input_names), "param_names": list(rc.param_names),
+                       "w_nom": [float(v) for v in np.concatenate([rx0, rz0])], "model_options": ro}
+        if reg_meta[r]["param_names"] != list(mc.param_names):
+            raise AssertionError(f"regime {r}: the parameter vector differs from the campaign model's")
     blobs = {k: f.serialize() for k, f in blobs.items()}
     si = dict(zip(mc.state_names, x0))
     meta = {
@@ -140,7 +189,8 @@ def build_kernel(conditions: Conditions | None = None, model_options: dict | Non
         "p_nom": [float(v) for v in mc.parameter_vector(ps)],
         "blk_free": free, "blk_fixed": fixed, "current_states": list(mi.state_names),
         "blk_start": [mc.state_names.index(mi.state_names[i]) for i in free],
-        "fluid": conditions.fluid, "model_options": opts,
+        "fluid": conditions.fluid, "model_options": opts, "regimes": list(regimes), "regime": reg_meta,
+        "figures": list(figure_names(regimes)),
     }
     h = hashlib.sha256()
     for k in sorted(blobs):
@@ -163,7 +213,7 @@ def _functions(kernel: Kernel) -> dict:
         fns = {k: ca.Function.deserialize(v) for k, v in kernel.blobs.items()}
         # rootfinders are built here from the deserialised residuals (KINSOL does not serialise)
         quiet = {"show_eval_warnings": False}
-        for res in ("eq", "blk"):
+        for res in ["eq", "blk"] + [f"eq_{r}" for r in kernel.meta["regimes"] if f"eq_{r}_res" in fns]:
             fns[f"{res}_newton"] = ca.rootfinder(f"{res}_newton", "newton", fns[f"{res}_res"],
                                                  {"abstol": 1e-10, "max_iter": 60, "error_on_fail": True, **quiet})
             fns[f"{res}_kinsol"] = ca.rootfinder(f"{res}_kinsol", "kinsol", fns[f"{res}_res"],
@@ -187,23 +237,28 @@ def _solve(fns, res_name, solvers, start, par):
     return None
 
 
-def _rest(fns, meta, pvec):
-    """Closed-loop rest state of a unit: from the nominal rest, then by continuation from the nominal unit."""
+def _rest(fns, meta, pvec, eq="eq"):
+    """Closed-loop rest state of a unit: from the nominal rest, then by continuation from the nominal unit.
+
+    ``eq`` names the residual (``"eq"``: the campaign model; ``"eq_<regime>"``: a regime's model, whose
+    names, scales, inputs and nominal state are in ``meta``).
+    """
     u = np.array(meta["u_closed"])
     w_nom, p_nom = np.array(meta["w_nom"]), np.array(meta["p_nom"])
     scale = np.array(meta["state_scale"])
     nx = len(scale)
+    res, solvers = f"{eq}_res", (f"{eq}_newton", f"{eq}_kinsol")
 
     def ok(w):
         return w is not None and _physical_w(meta, w[:nx])
 
-    w = _solve(fns, "eq_res", ("eq_newton", "eq_kinsol"), w_nom, np.concatenate([pvec, u]))
+    w = _solve(fns, res, solvers, w_nom, np.concatenate([pvec, u]))
     if ok(w):
         return w
     w, lam, step = w_nom, 0.0, 0.25
     while lam < 1.0:
         nxt = min(1.0, lam + step)
-        cand = _solve(fns, "eq_res", ("eq_newton", "eq_kinsol"), w, np.concatenate([p_nom + nxt * (pvec - p_nom), u]))
+        cand = _solve(fns, res, solvers, w, np.concatenate([p_nom + nxt * (pvec - p_nom), u]))
         if not ok(cand):
             step *= 0.5
             if step < 1.0 / 256:
@@ -271,26 +326,46 @@ def _stall_force(fns, meta, pvec, w_rest, params: dict):
     return min(forces)
 
 
+def _small_signal(fns, rmeta, reg, w, pvec, params) -> dict:
+    """Bandwidth (closed loop) and margins (open loop) of one regime at its rest state ``w``."""
+    from . import margins
+    scale = np.array(rmeta["state_scale"])
+    nx = len(scale)
+    x, z = w[:nx], w[nx:]
+    i_xset = rmeta["closed_inputs"].index("x_set_c0")
+    Jc = fns[f"jac_closed_{reg}"](x, z, rmeta["u_closed"], pvec)
+    mcl = margins.analyse(_SS(*_state_space(Jc, scale, rmeta["state_names"], i_xset, 1.0 / set_gain(params))),
+                          loop=False)
+    Jo = fns[f"jac_open_{reg}"](x, z, rmeta["u_open"], pvec)
+    mol = margins.analyse(_SS(*_state_space(Jo, scale, rmeta["state_names"], 0, 1.0)), loop=True)
+    return {key: (np.nan if val is None else float(val))
+            for key, val in (("bandwidth_hz", mcl.bandwidth_hz), ("phase_margin_deg", mol.phase_margin_deg),
+                             ("gain_margin_db", mol.gain_margin_db))}
+
+
 def evaluate_units(kernel: Kernel, pvecs) -> dict:
     """Figures of each unit (rows of ``pvecs``, full parameter vectors in the kernel's order).
 
     Returns
     -------
     dict of str → numpy.ndarray
-        One array per name in :data:`FIGURES` (NaN where a figure does not exist, e.g. no crossover) and
-        ``converged`` (bool: the unit's rest state was found).
+        One array per name in ``kernel.meta["figures"]`` (:func:`figure_names`; NaN where a figure does
+        not exist, e.g. no crossover, or a regime's rest state was not found) and ``converged`` (bool: the
+        unit's rest state was found).  ``bandwidth_hz``, ``phase_margin_deg`` and ``gain_margin_db`` are the
+        smallest over the regimes (the requirement is checked at the worst regime), ``<figure>_<regime>``
+        each regime's.
     """
-    from . import margins
-
     fns = _functions(kernel)
     meta = kernel.meta
     names = meta["param_names"]
-    scale = np.array(meta["state_scale"])
-    nx = len(scale)
+    nx = len(meta["state_scale"])
     pvecs = np.atleast_2d(np.asarray(pvecs, dtype=float))
-    out = {k: np.full(len(pvecs), np.nan) for k in FIGURES}
+    regimes = meta["regimes"]
+    out = {k: np.full(len(pvecs), np.nan) for k in figure_names(regimes)}
     out["converged"] = np.zeros(len(pvecs), dtype=bool)
-    i_xset = meta["closed_inputs"].index("x_set_c0")
+    # a regime whose model is the campaign's own (rest) reuses the campaign's rest state
+    reg_same = {reg: meta["regime"][reg]["state_names"] == meta["state_names"]
+                and meta["regime"][reg]["model_options"] == meta["model_options"] for reg in regimes}
     for r, pvec in enumerate(pvecs):
         params = dict(zip(names, pvec))
         w = _rest(fns, meta, pvec)
@@ -302,14 +377,20 @@ def evaluate_units(kernel: Kernel, pvecs) -> dict:
         out["null_bias_ma"][r] = 0.5 * (i1 + i2) * 1e3
         out["inlet_flow_lpm"][r] = max(q1, q2) * 6e4
         out["inlet_flow_pipe1_lpm"][r] = q1 * 6e4
-        Jc = fns["jac_closed"](x, z, meta["u_closed"], pvec)
-        mcl = margins.analyse(_SS(*_state_space(Jc, scale, meta["state_names"], i_xset, 1.0 / set_gain(params))),
-                              loop=False)
-        Jo = fns["jac_open"](x, z, meta["u_open"], pvec)
-        mol = margins.analyse(_SS(*_state_space(Jo, scale, meta["state_names"], 0, 1.0)), loop=True)
-        for key, val in (("bandwidth_hz", mcl.bandwidth_hz), ("phase_margin_deg", mol.phase_margin_deg),
-                         ("gain_margin_db", mol.gain_margin_db)):
-            out[key][r] = np.nan if val is None else float(val)
+        for reg in regimes:
+            rmeta = {**meta, **meta["regime"][reg]}
+            if reg_same[reg]:
+                wr = w
+            else:
+                wr = _rest(fns, rmeta, pvec, eq=f"eq_{reg}")
+                if wr is None:
+                    continue                     # figures of this regime stay NaN: the unit fails them
+            fig = _small_signal(fns, rmeta, reg, wr, pvec, params)
+            for key, val in fig.items():
+                out[f"{key}_{reg}"][r] = val
+        for key in REGIME_FIGURES:               # the requirement is checked at the worst regime
+            vals = [out[f"{key}_{reg}"][r] for reg in regimes]
+            out[key][r] = np.nan if any(not np.isfinite(v) for v in vals) else min(vals)
         out["stall_force_n"][r] = _stall_force(fns, meta, pvec, w, params)
     return out
 

@@ -109,25 +109,35 @@ def _null_bias_gradient(conditions, ps, opts):
     return y0, dict(zip(mc.param_names, g))
 
 
-def first_order(tolerances: ToleranceSet, conditions: Conditions | None = None, model_options: dict | None = None) -> dict:
+def first_order(tolerances: ToleranceSet, conditions: Conditions | None = None, model_options: dict | None = None,
+                regimes=("rest",)) -> dict:
     """Mean and σ of each figure to first order in the tolerances, from the exact AD sensitivities.
 
     y ≈ y₀ + Σ_j g_j·(θ_j − θ_j⁰): shared draws have g = ∂y/∂X; a per-pipe pair (θ₁, θ₂) sets X = θ₁ and
     X_dev2 = θ₂ − θ₁, so g₁ = ∂y/∂X − ∂y/∂X_dev2 and g₂ = ∂y/∂X_dev2.  σ_y² = Σ g_j² σ_j² (independent
     draws), mean y₀ + Σ g_j·(E θ_j − θ_j⁰).
 
+    The bandwidth and phase margin are propagated in each of ``regimes`` (figures
+    ``bandwidth_hz_<regime>``, ``phase_margin_deg_<regime>``: the sensitivities of the regime's model,
+    :func:`analysis.linearise.regime_options`); inlet flow and null bias in the campaign's model.
+
     Returns figure → {"nominal", "mean", "sigma", "contributions": [(column, share of σ_y²), …]}.
     Figures without an AD path (gain margin, stall force) are absent.
     """
+    from analysis.linearise import regime_options
+
     from .sensitivity import sensitivities
     conditions = Conditions() if conditions is None else conditions
     opts = default_model_options() if model_options is None else dict(model_options)
     ps = conditions.apply(ParameterSet())
-    sens = sensitivities(conditions, ps, opts)
     grads = {}
-    for out, fig in (("bandwidth", "bandwidth_hz"), ("phase_margin", "phase_margin_deg"),
-                     ("inlet_flow", "inlet_flow_pipe1_lpm")):
-        grads[fig] = (sens.values[out], {r["name"]: r["derivative"] for r in sens.tables[out]})
+    sens = sensitivities(conditions, ps, opts, outputs=("inlet_flow",))
+    grads["inlet_flow_pipe1_lpm"] = (sens.values["inlet_flow"],
+                                     {r["name"]: r["derivative"] for r in sens.tables["inlet_flow"]})
+    for reg in amc.check_regimes(regimes):
+        sens = sensitivities(conditions, ps, regime_options(reg, opts), outputs=("bandwidth", "phase_margin"))
+        for out, fig in (("bandwidth", "bandwidth_hz"), ("phase_margin", "phase_margin_deg")):
+            grads[f"{fig}_{reg}"] = (sens.values[out], {r["name"]: r["derivative"] for r in sens.tables[out]})
     grads["null_bias_ma"] = _null_bias_gradient(conditions, ps, opts)
     cols, labels = tolerances.columns(), tolerances.column_labels()
     tol_of = {t.name: t for t in tolerances.tolerances}
@@ -247,17 +257,17 @@ class _Bar:
         self.stream.flush()
 
 
-def _identity(n, seed, tolerances, chunk, conditions, opts, nonlinear, pvecs) -> dict:
+def _identity(n, seed, tolerances, chunk, conditions, opts, nonlinear, pvecs, regimes) -> dict:
     h = hashlib.sha256(np.ascontiguousarray(pvecs).tobytes()).hexdigest()[:16]
     return {"samples": int(n), "seed": int(seed), "method": tolerances.method, "tolerances": tolerances.digest(),
             "chunk_size": int(chunk), "fluid": conditions.fluid, "model_options": opts, "nonlinear": bool(nonlinear),
-            "units_digest": h}
+            "units_digest": h, "regimes": list(regimes)}
 
 
 def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, seed: int = 0,
                    executor: Executor | None = None, nonlinear: bool = False, out=None, resume: bool = False,
                    chunk_size: int = DEFAULT_CHUNK, progress=None, requirements_file=None,
-                   limits: dict | None = None, propagate: bool = True) -> dict:
+                   limits: dict | None = None, propagate: bool = True, regimes=amc.DEFAULT_REGIMES) -> dict:
     """Run a Monte Carlo campaign and return its report (a JSON-ready dict).
 
     Parameters
@@ -285,8 +295,12 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
         Sizing requirements TOML (default: the shipped one); ``limits`` overrides both.
     propagate : bool
         Also the first-order propagation through the AD sensitivities (``first_order``; a few seconds).
+    regimes : sequence of {"rest", "sliding"}
+        Small-signal regimes of the bandwidth and margins (default both); each unit's requirement is checked
+        at its worst regime, and each regime's figures are reported as ``<figure>_<regime>``.
     """
     tol = tolerances if isinstance(tolerances, ToleranceSet) else load_tolerances(tolerances)
+    regimes = amc.check_regimes(regimes)
     if not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size = {chunk_size!r} must be a positive integer")
     if not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -301,9 +315,9 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
     if resume and out is None:
         raise ValueError("resume needs the campaign directory (--out)")
     t0, cpu0 = time.perf_counter(), time.process_time()
-    kernel = amc.build_kernel(conditions, opts)
+    kernel = amc.build_kernel(conditions, opts, regimes)
     pvecs = amc.parameter_vectors(kernel, units)
-    ident = _identity(samples, seed, tol, chunk_size, conditions, opts, nonlinear, pvecs)
+    ident = _identity(samples, seed, tol, chunk_size, conditions, opts, nonlinear, pvecs, regimes)
     chunks = [{"index": k, "start": s, "pvecs": pvecs[s:s + chunk_size]}
               for k, s in enumerate(range(0, samples, chunk_size))]
     done = {}
@@ -344,18 +358,18 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
 
     fn = amc.evaluate_chunk_nonlinear if nonlinear else amc.evaluate_chunk
     executor.map(fn, kernel, todo, on_result)
-    keys = list(amc.FIGURES) + (list(amc.NONLINEAR_FIGURES) if nonlinear else []) + ["converged"]
+    keys = list(kernel.meta["figures"]) + (list(amc.NONLINEAR_FIGURES) if nonlinear else []) + ["converged"]
     figures = {k: np.concatenate([np.asarray(done[c["index"]][k], dtype=bool if k == "converged" else float)
                                   for c in chunks]) for k in keys}
     report = summarise(figures, draws, tol, lim)
-    prop = first_order(tol, conditions, opts) if propagate else {}
+    prop = first_order(tol, conditions, opts, regimes) if propagate else {}
     for fig, r in prop.items():
         y = figures[fig][np.isfinite(figures[fig])]
         r["sample_mean"] = float(y.mean()) if y.size else None
         r["sample_sigma"] = float(y.std(ddof=1)) if y.size > 1 else None
     report.update(seed=int(seed), method=tol.method, tolerance_file=tol.path,
                   tolerances=[{"name": t.name, "distribution": t.label(), "source": t.source} for t in tol.tolerances],
-                  first_order=prop, executor=executor.describe(), chunk_size=chunk_size, nonlinear=bool(nonlinear),
+                  first_order=prop, regimes=list(regimes), executor=executor.describe(), chunk_size=chunk_size, nonlinear=bool(nonlinear),
                   operating_point={"fluid": conditions.fluid, "temperature_k": conditions.temperature,
                                    "supply_pressure_pa": conditions.supply_pressure,
                                    "return_pressure_pa": conditions.return_pressure, "model_options": opts},
@@ -431,7 +445,7 @@ def write_outputs(rep: dict, out) -> list:
             continue
         fig, ax = plt.subplots(figsize=(5, 3.2))
         ax.hist(y, bins=max(5, min(40, int(np.sqrt(y.size)) * 2)), color="#4a7ab5")
-        key = _LIMIT_OF.get(k)
+        key = _LIMIT_OF.get(k) or _LIMIT_OF.get(k.rsplit("_", 1)[0])     # <figure>_<regime>: its limit
         if key and key in rep["limits"]:
             lim = rep["limits"][key]
             for v in ((lim, -lim) if k == "null_bias_ma" else (lim,)):

@@ -2,7 +2,8 @@
 
 Samples N units from a tolerance file (default: the thesis design's, ``analysis/data/tolerances_default.toml``)
 by scrambled Sobol points or a Latin hypercube from ``--seed``, evaluates each unit's bandwidth, phase and
-gain margins (linearisation at rest), inlet flow, null bias and stall force (``--nonlinear``: also the
+gain margins (in the small-signal regimes of ``--regimes``: at rest and sliding by default, the requirement
+checked at the worst), inlet flow, null bias and stall force (``--nonlinear``: also the
 step / trapezoid / sine figures), and reports the yield with a 95 % interval, the pass fraction of each
 requirement, percentiles, histograms and which tolerances drive the failures (sample ranking and exact
 first-order propagation side by side).
@@ -38,6 +39,9 @@ def add_parser(sub):
     g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="an existing Dask scheduler")
     p.add_argument("--chunk-size", type=int_range(1, 10_000), default=4, metavar="M",
                    help="units per task (default 4; the numbers do not depend on it, --resume needs the same)")
+    p.add_argument("--regimes", default="rest,sliding", metavar="LIST",
+                   help="small-signal regimes of the margins and bandwidth, comma-separated (rest, sliding; default "
+                        "both); the requirement is checked at the worst regime")
     p.add_argument("--nonlinear", action="store_true", help="also the step / trapezoid / sine figures (IDAS, slow)")
     p.add_argument("--out", default="out/montecarlo", metavar="DIR", help="output directory (default out/montecarlo)")
     p.add_argument("--resume", action="store_true", help="keep the chunks already in --out (same campaign)")
@@ -51,6 +55,8 @@ def run(args) -> int:
     from analysis.tolerances import load_tolerances
     from design.montecarlo import json_summary, run_montecarlo, write_outputs
 
+    from analysis.montecarlo import check_regimes
+    regimes = check_regimes([r.strip() for r in args.regimes.split(",") if r.strip()])   # ValueError → exit 2
     tol = load_tolerances(args.tolerances)               # bad file: ValueError → one line, exit 2
     units, _, _ = tol.sample(args.samples, args.seed)      # every unit valid before any work starts
     del units
@@ -61,7 +67,7 @@ def run(args) -> int:
         stream = None if args.quiet else sys.stderr      # the bar goes to stderr (stdout stays the JSON)
         rep = run_montecarlo(args.samples, tol, seed=args.seed, executor=ex, nonlinear=args.nonlinear, out=args.out,
                              resume=args.resume, chunk_size=args.chunk_size, progress=stream,
-                             requirements_file=args.requirements)
+                             requirements_file=args.requirements, regimes=regimes)
     files = write_outputs(rep, args.out)
     if args.json:
         print(json.dumps(json_summary(rep)))

@@ -37,9 +37,9 @@ def test_the_kernel_gives_the_analysis_figures_of_the_nominal_unit(kernel):
     f = amc.evaluate_units(kernel, amc.parameter_vectors(kernel, [ParameterSet()]))
     ref = evaluate_outputs()
     assert f["converged"][0]
-    assert f["bandwidth_hz"][0] == pytest.approx(ref["bandwidth"], rel=1e-9)
-    assert f["phase_margin_deg"][0] == pytest.approx(ref["phase_margin"], rel=1e-9)
-    assert f["gain_margin_db"][0] == pytest.approx(ref["gain_margin_db"], rel=1e-9)
+    assert f["bandwidth_hz_rest"][0] == pytest.approx(ref["bandwidth"], rel=1e-9)
+    assert f["phase_margin_deg_rest"][0] == pytest.approx(ref["phase_margin"], rel=1e-9)
+    assert f["gain_margin_db_rest"][0] == pytest.approx(ref["gain_margin_db"], rel=1e-9)
     assert f["inlet_flow_pipe1_lpm"][0] == pytest.approx(ref["inlet_flow"], rel=1e-9)
     assert f["inlet_flow_lpm"][0] == pytest.approx(ref["inlet_flow"], rel=1e-9)      # equal pipes
     assert abs(f["null_bias_ma"][0]) < 1e-12
@@ -53,6 +53,35 @@ def test_the_kernel_gives_the_analysis_figures_of_the_nominal_unit(kernel):
     assert q[-2] > 0 > q[-1]
     p_zero = grid[-2] - q[-2] * (grid[-1] - grid[-2]) / (q[-1] - q[-2])
     assert p_stall == pytest.approx(p_zero, rel=2e-3)
+
+
+def test_the_kernel_sliding_regime_equals_analysis_linearise_and_the_worst_regime_is_checked(kernel):
+    """Sliding regime (the viscous-friction model, its own serialised residual and Jacobians) against
+    analysis.linearise.open_loop/closed_loop(regime="sliding") + analysis.margins, to 1e-9; the plain figures
+    are the worst regime's (the nominal unit: sliding is the less damped, GM 5.28 dB, PM 49.37°)."""
+    from analysis import linearise, margins
+    opts = default_model_options()
+    f = amc.evaluate_units(kernel, amc.parameter_vectors(kernel, [ParameterSet()]))
+    ol = margins.analyse(linearise.open_loop(model_options=opts, regime="sliding"), loop=True)
+    cl = margins.analyse(linearise.closed_loop(model_options=opts, regime="sliding"), loop=False)
+    assert f["phase_margin_deg_sliding"][0] == pytest.approx(ol.phase_margin_deg, rel=1e-9)
+    assert f["gain_margin_db_sliding"][0] == pytest.approx(ol.gain_margin_db, rel=1e-9)
+    assert f["bandwidth_hz_sliding"][0] == pytest.approx(cl.bandwidth_hz, rel=1e-9)
+    assert f["gain_margin_db_sliding"][0] == pytest.approx(5.28, abs=0.005)
+    assert f["phase_margin_deg_sliding"][0] == pytest.approx(49.37, abs=0.005)
+    for k in amc.REGIME_FIGURES:
+        assert f[k][0] == min(f[f"{k}_rest"][0], f[f"{k}_sliding"][0])
+    assert f["bandwidth_hz"][0] == f["bandwidth_hz_rest"][0]         # the sliding loop is faster (485 Hz)
+    assert f["phase_margin_deg"][0] == f["phase_margin_deg_sliding"][0]
+
+
+def test_a_kernel_of_one_regime_has_only_its_figures():
+    k = amc.build_kernel(model_options=default_model_options(), regimes=("sliding",))
+    f = amc.evaluate_units(k, amc.parameter_vectors(k, [ParameterSet()]))
+    assert "phase_margin_deg_rest" not in f
+    assert f["phase_margin_deg"][0] == f["phase_margin_deg_sliding"][0]
+    with pytest.raises(ValueError, match="regime 'describing' is unknown; valid: rest, sliding"):
+        amc.check_regimes(["rest", "describing"])
 
 
 def test_a_pipe_mismatch_moves_the_figures_of_that_unit_only(kernel):
@@ -184,6 +213,13 @@ def test_cli_json_and_bad_input(tmp_path, capsys):
     assert d["samples"] == 4 and d["seed"] == 3
     assert set(d["pass_fraction"]) >= {"bandwidth_hz_min", "phase_margin_deg_min", "null_bias_ma_max"}
     assert (out / "montecarlo.md").exists() and (out / "hist_null_bias_ma.png").exists()
+    assert d["regimes"] == ["rest", "sliding"]
+    for reg in ("rest", "sliding"):                                    # per-regime figures in the percentiles
+        assert d["percentiles"][f"gain_margin_db_{reg}"]["n"] == 4
+    assert d["percentiles"]["gain_margin_db"]["p50"] <= d["percentiles"]["gain_margin_db_rest"]["p50"]
+    assert main(["montecarlo", "--samples", "4", "--regimes", "rest,bogus", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "regime 'bogus' is unknown" in err[0]
     bad = tmp_path / "bad.toml"
     bad.write_text('[parameters.R_coil]\ndistribution = "normal"\nsigma = -2.0\nsource = "x"\n')
     assert main(["montecarlo", "--samples", "4", "--tolerances", str(bad), "--out", str(tmp_path / "b")]) == 2
