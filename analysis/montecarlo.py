@@ -303,27 +303,37 @@ class _SS:
         self.A, self.B, self.C, self.D = A, B, C, D
 
 
-def _stall_force(fns, meta, pvec, w_rest, params: dict):
-    """Blocked-rod force at ±i_max (the smaller magnitude) by continuation in the current from rest."""
+def blocked_solutions(fns, meta, pvec, w_rest, params: dict) -> list:
+    """Blocked-rod steady states at +i_max and −i_max, by continuation in the current from rest.
+
+    Returns a list of ``(force [N], wf, par, sign)`` (``wf`` the free unknowns, ``par`` = [fixed states,
+    inputs, parameters] of the ``blk_res`` residual), or an empty list if a direction fails to solve.
+    """
     fixed = meta["blk_fixed"]
     nx = len(meta["state_names"])
     x_rest, z_rest = w_rest[:nx], w_rest[nx:]
     xfix = np.zeros(len(fixed))              # rod centred and at rest, bristle relaxed, LVDT at zero
     w0 = np.concatenate([x_rest[meta["blk_start"]], z_rest])
-    u = np.array(meta["u_current"])
     ii = meta["current_inputs"].index("i_in")
     area = math.pi / 4 * (params["D_piston"] ** 2 - params["d_rod"] ** 2)
-    forces = []
+    sols = []
     for sign in (1.0, -1.0):
+        u = np.array(meta["u_current"])
         w = w0
         for k in range(1, _CURRENT_STEPS + 1):
             u[ii] = sign * params["i_max"] * k / _CURRENT_STEPS
             par = np.concatenate([xfix, u, pvec])
             w = _solve(fns, "blk_res", ("blk_newton", "blk_kinsol"), w, par)
             if w is None:
-                return float("nan")
-        forces.append(abs(float(fns["blk_dp"](w, par))) * area)
-    return min(forces)
+                return []
+        sols.append((abs(float(fns["blk_dp"](w, par))) * area, w, par, sign))
+    return sols
+
+
+def _stall_force(fns, meta, pvec, w_rest, params: dict):
+    """Blocked-rod force at ±i_max: the smaller magnitude of the two directions (NaN if unsolved)."""
+    sols = blocked_solutions(fns, meta, pvec, w_rest, params)
+    return min(s[0] for s in sols) if sols else float("nan")
 
 
 def _small_signal(fns, rmeta, reg, w, pvec, params) -> dict:

@@ -43,7 +43,7 @@ from ehsa_sym.parameters import PIPE_SUFFIX, ParameterSet
 from .pi_tuning import default_model_options
 from .requirements import load_requirements
 
-__all__ = ["requirement_limits", "run_montecarlo", "summarise", "first_order", "yield_interval", "to_markdown"]
+__all__ = ["requirement_limits", "run_montecarlo", "summarise", "first_order", "figure_gradients", "yield_interval", "to_markdown"]
 
 DEFAULT_CHUNK = 4
 # |null bias| limit when the tolerance file sets none: 5 % of the 10 mA rated current (assumption: the thesis
@@ -109,20 +109,93 @@ def _null_bias_gradient(conditions, ps, opts):
     return y0, dict(zip(mc.param_names, g))
 
 
-def first_order(tolerances: ToleranceSet, conditions: Conditions | None = None, model_options: dict | None = None,
-                regimes=("rest",)) -> dict:
-    """Mean and σ of each figure to first order in the tolerances, from the exact AD sensitivities.
+def _gain_margin_gradient(conditions, ps, opts):
+    """(GM [dB], d GM/dp) of the open loop by AD, the phase crossover moving with p.
 
-    y ≈ y₀ + Σ_j g_j·(θ_j − θ_j⁰): shared draws have g = ∂y/∂X; a per-pipe pair (θ₁, θ₂) sets X = θ₁ and
-    X_dev2 = θ₂ − θ₁, so g₁ = ∂y/∂X − ∂y/∂X_dev2 and g₂ = ∂y/∂X_dev2.  σ_y² = Σ g_j² σ_j² (independent
-    draws), mean y₀ + Σ g_j·(E θ_j − θ_j⁰).
+    GM = −10·log₁₀(Re L² + Im L²) at the phase crossover ω₁₈₀, defined implicitly by Im L(jω₁₈₀; w, p) = 0
+    (∠L = −180°, Re L < 0).  Implicit-function theorem twice: through the rest state R(w, p) = 0
+    (dw/dp = −R_w⁻¹R_p) and through the crossover (dω/dp = −(F_p + F_w·dw/dp)/F_ω, F = Im L), so
+    dGM/dp = G_p + G_w·dw/dp + G_ω·dω/dp.  None if the loop has no phase crossover.
+    """
+    import casadi as ca
 
-    The bandwidth and phase margin are propagated in each of ``regimes`` (figures
-    ``bandwidth_hz_<regime>``, ``phase_margin_deg_<regime>``: the sensitivities of the regime's model,
-    :func:`analysis.linearise.regime_options`); inlet flow and null bias in the campaign's model.
+    from analysis import margins
+    from analysis.linearise import open_loop
 
-    Returns figure → {"nominal", "mean", "sigma", "contributions": [(column, share of σ_y²), …]}.
-    Figures without an AD path (gain margin, stall force) are absent.
+    from .problem import SizingProblem, freq_response
+    from .sensitivity import _functions as sens_functions
+    from .sensitivity import _newton_frequency
+    mc = get_model(drive="closed", fluid=conditions.fluid, **opts)
+    mo = get_model(drive="open", fluid=conditions.fluid, **opts)
+    fR = sens_functions(mc, mo)[0]
+    x0, z0 = equilibrium(mc, ps, mc.input_vector())
+    w0, p0 = np.concatenate([x0, z0]), mc.parameter_vector(ps)
+    Rw, Rp = (np.array(v) for v in fR(w0, p0))
+    Wp = -np.linalg.solve(Rw, Rp)
+    ref = margins.analyse(open_loop(conditions, ps, model_options=opts), loop=True)
+    if ref.phase_crossover_hz is None:
+        return None
+    w = ca.MX.sym("w", w0.size)
+    p = ca.MX.sym("p", p0.size)
+    om = ca.MX.sym("om")
+    reL, imL = freq_response(*SizingProblem._lin_fn(mo, "v_err_in", "v_fb")(w, p), om)
+    G = -10.0 * ca.log10(reL * reL + imL * imL)
+    f = ca.Function("mc_gm", [w, p, om], [imL, ca.jacobian(imL, w), ca.jacobian(imL, p), ca.jacobian(imL, om),
+                                          G, ca.jacobian(G, w), ca.jacobian(G, p), ca.jacobian(G, om)])
+    omc, _ = _newton_frequency(f, w0, p0, 2 * math.pi * ref.phase_crossover_hz)
+    _, Fw, Fp, Fo, Gv, Gw, Gp, Go = (np.array(ca.DM(v)) for v in f(w0, p0, omc))
+    dom = -(Fp + Fw @ Wp).ravel() / float(Fo.ravel()[0])
+    g = (Gp + Gw @ Wp).ravel() + float(Go.ravel()[0]) * dom
+    return float(Gv.ravel()[0]), dict(zip(mc.param_names, g))
+
+
+def _stall_force_gradient(conditions, ps, opts):
+    """(stall force [N], dF/dp) by AD through the blocked-rod equilibrium (the kernel's residual).
+
+    The blocked rod at full-scale current (rod centred, everything else steady: R_b(w_b; i, p) = 0, the
+    smaller of the ±i_max directions): dw_b/dp = −R_w⁻¹(R_p + R_i·di/dp), i = ±i_max, and
+    F = |P₁ − P₂|·A(D_piston, d_rod) (§2.4) gives dF/dp = s·A·(dΔP/dp) + |ΔP|·dA/dp, s = sign ΔP.
+    None if the blocked state is not found.
+    """
+    import casadi as ca
+    kernel = amc.build_kernel(conditions, opts, regimes=("rest",))
+    fns = amc._functions(kernel)
+    meta = kernel.meta
+    pvec = np.array(meta["p_nom"])
+    params = dict(zip(meta["param_names"], pvec))
+    w_rest = amc._rest(fns, meta, pvec)
+    sols = amc.blocked_solutions(fns, meta, pvec, w_rest, params) if w_rest is not None else []
+    if not sols:
+        return None
+    force, wf, par, sign = min(sols, key=lambda r: r[0])
+    res, dp = fns["blk_res"], fns["blk_dp"]
+    W = ca.MX.sym("W", wf.size)
+    P = ca.MX.sym("P", par.size)
+    jf = ca.Function("mc_blk_jac", [W, P], [ca.jacobian(res(W, P), W), ca.jacobian(res(W, P), P),
+                                            ca.jacobian(dp(W, P), W), ca.jacobian(dp(W, P), P), dp(W, P)])
+    Rw, Rpar, Dw, Dpar, dpv = (np.array(ca.DM(v)) for v in jf(wf, par))
+    dW = -np.linalg.solve(Rw, Rpar)                           # dw_b / d par
+    dDP = (Dpar + Dw @ dW).ravel()                            # dΔP / d par
+    nfix, nu = len(meta["blk_fixed"]), len(meta["u_current"])
+    names = meta["param_names"]
+    d_dp = dDP[nfix + nu:].copy()                             # through the parameter vector
+    d_dp[names.index("i_max")] += dDP[nfix + meta["current_inputs"].index("i_in")] * sign   # i = ±i_max
+    dpn = float(dpv.ravel()[0])
+    area = math.pi / 4 * (params["D_piston"] ** 2 - params["d_rod"] ** 2)
+    g = np.sign(dpn) * area * d_dp
+    g[names.index("D_piston")] += abs(dpn) * math.pi / 2 * params["D_piston"]
+    g[names.index("d_rod")] -= abs(dpn) * math.pi / 2 * params["d_rod"]
+    return float(force), dict(zip(names, g))
+
+
+def figure_gradients(conditions: Conditions | None = None, model_options: dict | None = None,
+                     regimes=("rest",)) -> dict:
+    """Nominal value and exact AD derivative of each propagated figure, figure → (y₀, {parameter: dy/dp}).
+
+    Bandwidth, phase margin and gain margin per regime (``<figure>_<regime>``; the sensitivities of the
+    regime's model, :func:`analysis.linearise.regime_options`), jet pipe 1's inlet flow, the null bias and
+    the stall force in the campaign's model.  A figure that does not exist at the nominal unit (no phase
+    crossover, no blocked state) is absent.
     """
     from analysis.linearise import regime_options
 
@@ -135,10 +208,37 @@ def first_order(tolerances: ToleranceSet, conditions: Conditions | None = None, 
     grads["inlet_flow_pipe1_lpm"] = (sens.values["inlet_flow"],
                                      {r["name"]: r["derivative"] for r in sens.tables["inlet_flow"]})
     for reg in amc.check_regimes(regimes):
-        sens = sensitivities(conditions, ps, regime_options(reg, opts), outputs=("bandwidth", "phase_margin"))
+        ro = regime_options(reg, opts)
+        sens = sensitivities(conditions, ps, ro, outputs=("bandwidth", "phase_margin"))
         for out, fig in (("bandwidth", "bandwidth_hz"), ("phase_margin", "phase_margin_deg")):
             grads[f"{fig}_{reg}"] = (sens.values[out], {r["name"]: r["derivative"] for r in sens.tables[out]})
+        gm = _gain_margin_gradient(conditions, ps, ro)
+        if gm is not None:
+            grads[f"gain_margin_db_{reg}"] = gm
     grads["null_bias_ma"] = _null_bias_gradient(conditions, ps, opts)
+    st = _stall_force_gradient(conditions, ps, opts)
+    if st is not None:
+        grads["stall_force_n"] = st
+    return grads
+
+
+def first_order(tolerances: ToleranceSet, conditions: Conditions | None = None, model_options: dict | None = None,
+                regimes=("rest",)) -> dict:
+    """Mean and σ of each figure to first order in the tolerances, from the exact AD sensitivities.
+
+    y ≈ y₀ + Σ_j g_j·(θ_j − θ_j⁰): shared draws have g = ∂y/∂X; a per-pipe pair (θ₁, θ₂) sets X = θ₁ and
+    X_dev2 = θ₂ − θ₁, so g₁ = ∂y/∂X − ∂y/∂X_dev2 and g₂ = ∂y/∂X_dev2.  σ_y² = Σ g_j² σ_j² (independent
+    draws), mean y₀ + Σ g_j·(E θ_j − θ_j⁰).
+
+    The gradients are :func:`figure_gradients`: bandwidth, phase and gain margin in each of ``regimes``
+    (``<figure>_<regime>``), inlet flow, null bias and stall force in the campaign's model.
+
+    Returns figure → {"nominal", "mean", "sigma", "contributions": [(column, share of σ_y²), …]}.
+    """
+    conditions = Conditions() if conditions is None else conditions
+    opts = default_model_options() if model_options is None else dict(model_options)
+    ps = conditions.apply(ParameterSet())
+    grads = figure_gradients(conditions, opts, regimes)
     cols, labels = tolerances.columns(), tolerances.column_labels()
     tol_of = {t.name: t for t in tolerances.tolerances}
     res = {}
