@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import functools
 import math
-import multiprocessing as mp
 import sys
 import time
 import traceback
@@ -337,49 +336,6 @@ def run_case(case: Case) -> dict:
 # parallel driver (own small pool: a case that hangs is killed after CASE_TIMEOUT, the sweep goes on)
 # ------------------------------------------------------------------------------------------------
 
-def _serve(conn):
-    import os
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    while True:
-        try:
-            item = conn.recv()
-        except EOFError:
-            return
-        if item is None:
-            return
-        idx, case = item
-        conn.send((idx, run_case(case)))
-
-
-class _Worker:
-    def __init__(self, ctx):
-        self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child,), daemon=True)
-        self.proc.start()
-        child.close()
-        self.task = None
-        self.started = 0.0
-
-    def submit(self, idx, case):
-        self.task = (idx, case)
-        self.started = time.perf_counter()
-        self.conn.send(self.task)
-
-    def stop(self, kill=False):
-        try:
-            if kill:
-                self.proc.kill()
-            else:
-                self.conn.send(None)
-        except (OSError, BrokenPipeError):
-            pass
-        self.proc.join(timeout=5)
-        if self.proc.is_alive():
-            self.proc.kill()
-            self.proc.join(timeout=5)
-        self.conn.close()
-
-
 def _progress_line(done, total, rec, stream):
     status = "ok  " if rec["passed"] else "FAIL"
     why = "" if rec["passed"] else "  -- " + "; ".join(rec["failures"])[:200]
@@ -395,8 +351,12 @@ def _case_task(shared, case):
 def run_envelope(cases=None, processes: int = 2, progress=True, timeout: float = CASE_TIMEOUT, executor=None) -> dict:
     """Run the cases (default: the full grid) over ``processes`` worker processes.
 
-    ``executor`` (an :class:`analysis.executor.Executor`, e.g. a Dask cluster: ``ehsa envelope --scheduler``)
-    runs the cases there instead; the per-case wall-clock ``timeout`` applies to the local pool only.
+    The cases run on ``executor`` (an :class:`analysis.executor.Executor`, e.g. a Dask cluster: ``ehsa
+    envelope --scheduler``) or, without one, on the local executor: in this process for ``processes=1``,
+    else :class:`analysis.executor.LocalProcesses` with the per-case wall-clock ``timeout`` (a case past it,
+    or whose worker dies, is reported failed and its worker replaced).  On Dask the timeout is not enforced
+    (a task running in a Dask worker thread cannot be interrupted; the scheduler re-runs a dead worker's
+    tasks instead).
 
     Returns ``{"cases": [...], "summary": {...}, "criteria": {...}}``; each case
     carries its inputs, ``worst`` figures, ``failures`` and ``passed``.
@@ -416,52 +376,11 @@ def run_envelope(cases=None, processes: int = 2, progress=True, timeout: float =
         if stream:
             _progress_line(done, len(cases), rec, stream)
 
-    if executor is not None:
-        executor.map(_case_task, None, cases, finish)
-    elif processes == 1 or len(cases) <= 1:
-        for i, c in enumerate(cases):
-            finish(i, run_case(c))
-    else:
-        # fork where available (Linux): no re-import of an unguarded __main__; spawn elsewhere
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        pending = list(enumerate(cases))[::-1]
-        workers = [_Worker(ctx) for _ in range(min(processes, len(cases)))]
-        try:
-            for w in workers:
-                if pending:
-                    w.submit(*pending.pop())
-            while any(w.task is not None for w in workers):
-                busy = [w for w in workers if w.task is not None]
-                ready = mp.connection.wait([w.conn for w in busy], timeout=1.0)
-                now = time.perf_counter()
-                for i, w in enumerate(workers):
-                    if w.task is None:
-                        continue
-                    idx, case = w.task
-                    rec, restart = None, False
-                    if w.conn in ready:
-                        try:
-                            _, rec = w.conn.recv()
-                        except (EOFError, OSError) as exc:      # the worker died (crash, OOM kill)
-                            rec, restart = _dead(case, f"worker process died ({type(exc).__name__})",
-                                                 now - w.started), True
-                    elif now - w.started > timeout:
-                        rec, restart = _dead(case, f"timed out after {timeout:g} s of wall clock", now - w.started), True
-                    elif not w.proc.is_alive():
-                        rec, restart = _dead(case, f"worker process died (exit code {w.proc.exitcode})",
-                                             now - w.started), True
-                    if rec is None:
-                        continue
-                    if restart:
-                        w.stop(kill=True)
-                        w = workers[i] = _Worker(ctx)
-                    w.task = None
-                    finish(idx, rec)
-                    if pending:
-                        w.submit(*pending.pop())
-        finally:
-            for w in workers:
-                w.stop(kill=w.task is not None)
+    if executor is None:
+        from .executor import InProcess, LocalProcesses
+        executor = (InProcess() if processes == 1 or len(cases) <= 1
+                    else LocalProcesses(min(processes, len(cases)), timeout=timeout))
+    executor.map(_case_task, None, cases, finish, on_failure=lambda i, why, rt: _dead(cases[i], why, rt))
     elapsed = time.perf_counter() - t0
     return _report(results, elapsed, processes)
 

@@ -8,7 +8,10 @@ each to disk as it arrives (and resume an interrupted campaign).
 
 Three executors share one interface (:meth:`Executor.map`):
 
-``InProcess``     the tasks one after another in this process (no dependency);
+``InProcess``       the tasks one after another in this process (no dependency);
+``LocalProcesses``  a pool of K forked worker processes on this machine, no dependency, with an optional
+                    per-task wall-clock timeout (the worker is killed and replaced, the task reported
+                    through ``on_failure``) and the same for a worker that dies mid-task;
 ``Dask``          a ``dask.distributed`` client: a ``LocalCluster`` sized to the machine (one
                   single-threaded worker process per core; ``workers=K`` to choose), or an existing
                   scheduler (``scheduler="tcp://HOST:PORT"``) with as many workers on as many machines as
@@ -21,22 +24,28 @@ reached, before any work is started.
 """
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import time
 
-__all__ = ["Executor", "InProcess", "DaskExecutor", "make_executor", "DASK_MISSING"]
+__all__ = ["Executor", "InProcess", "LocalProcesses", "DaskExecutor", "make_executor", "DASK_MISSING"]
 
 DASK_MISSING = ("dask.distributed is not installed: --workers and --scheduler need it "
                 "(pip install -e '.[cluster]')")
 
 
 class Executor:
-    """Interface: ``map(fn, shared, tasks, on_result)``; ``close()``; usable as a context manager."""
+    """Interface: ``map(fn, shared, tasks, on_result, on_failure=None)``; ``close()``; a context manager.
+
+    ``on_result(i, result)`` is called for each task ``i`` as it completes.  ``on_failure(i, why,
+    runtime_s) → result``, where an executor supports it (:class:`LocalProcesses`), turns a task whose
+    worker died or timed out into a result record; without it such a task raises ``RuntimeError``.
+    """
 
     name = "executor"
     n_workers = 1
 
-    def map(self, fn, shared, tasks, on_result):
+    def map(self, fn, shared, tasks, on_result, on_failure=None):
         raise NotImplementedError
 
     def close(self):
@@ -58,9 +67,131 @@ class InProcess(Executor):
 
     name = "in-process"
 
-    def map(self, fn, shared, tasks, on_result):
+    def map(self, fn, shared, tasks, on_result, on_failure=None):
         for i, task in enumerate(tasks):
             on_result(i, fn(shared, task))
+
+
+def _serve(conn, fn, shared):
+    """Worker loop of :class:`LocalProcesses`: (i, task) in, (i, fn(shared, task)) out, None to stop."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    while True:
+        try:
+            item = conn.recv()
+        except EOFError:
+            return
+        if item is None:
+            return
+        i, task = item
+        conn.send((i, fn(shared, task)))
+
+
+class _Proc:
+    def __init__(self, ctx, fn, shared):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child, fn, shared), daemon=True)
+        self.proc.start()
+        child.close()
+        self.task = None
+        self.started = 0.0
+
+    def submit(self, i, task):
+        self.task = i
+        self.started = time.perf_counter()
+        self.conn.send((i, task))
+
+    def stop(self, kill=False):
+        try:
+            if kill:
+                self.proc.kill()
+            else:
+                self.conn.send(None)
+        except (OSError, BrokenPipeError):
+            pass
+        self.proc.join(timeout=5)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(timeout=5)
+        self.conn.close()
+
+
+class LocalProcesses(Executor):
+    """Tasks over ``processes`` worker processes of this machine (forked where available, else spawned).
+
+    Parameters
+    ----------
+    processes : int
+        Worker processes (≥ 1).
+    timeout : float, optional
+        Wall-clock seconds a task may run; past it the worker is killed and replaced and the task is
+        reported through ``on_failure`` ("timed out after … s of wall clock").  None: no limit.
+
+    ``fn`` and ``shared`` reach the workers when they start (inherited by fork, pickled by spawn); each
+    task is pickled through a pipe.  A worker that dies mid-task (crash, OOM kill) is replaced and its
+    task reported through ``on_failure`` -- it is not re-run (a deterministic crash would repeat).
+    """
+
+    name = "local-processes"
+
+    def __init__(self, processes: int = 2, timeout: float | None = None):
+        if not isinstance(processes, int) or processes < 1:
+            raise ValueError(f"processes = {processes!r} must be a positive integer")
+        if timeout is not None and not timeout > 0:
+            raise ValueError(f"timeout = {timeout!r} must be positive (seconds) or None")
+        self.n_workers = processes
+        self.timeout = timeout
+
+    def map(self, fn, shared, tasks, on_result, on_failure=None):
+        tasks = list(tasks)
+        if not tasks:
+            return
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        pending = list(range(len(tasks)))[::-1]
+        workers = [_Proc(ctx, fn, shared) for _ in range(min(self.n_workers, len(tasks)))]
+
+        def failed(i, why, runtime):
+            if on_failure is None:
+                raise RuntimeError(f"task {i}: {why}")
+            return on_failure(i, why, runtime)
+
+        try:
+            for w in workers:
+                if pending:
+                    i = pending.pop()
+                    w.submit(i, tasks[i])
+            while any(w.task is not None for w in workers):
+                busy = [w for w in workers if w.task is not None]
+                ready = mp.connection.wait([w.conn for w in busy], timeout=0.2)
+                now = time.perf_counter()
+                for k, w in enumerate(workers):
+                    if w.task is None:
+                        continue
+                    i, rec, restart = w.task, None, False
+                    if w.conn in ready:
+                        try:
+                            _, rec = w.conn.recv()
+                        except (EOFError, OSError) as exc:      # the worker died (crash, OOM kill)
+                            rec = failed(i, f"worker process died ({type(exc).__name__})", now - w.started)
+                            restart = True
+                    elif self.timeout is not None and now - w.started > self.timeout:
+                        rec = failed(i, f"timed out after {self.timeout:g} s of wall clock", now - w.started)
+                        restart = True
+                    elif not w.proc.is_alive():
+                        rec = failed(i, f"worker process died (exit code {w.proc.exitcode})", now - w.started)
+                        restart = True
+                    else:
+                        continue
+                    if restart:
+                        w.stop(kill=True)
+                        w = workers[k] = _Proc(ctx, fn, shared)
+                    w.task = None
+                    on_result(i, rec)
+                    if pending:
+                        j = pending.pop()
+                        w.submit(j, tasks[j])
+        finally:
+            for w in workers:
+                w.stop(kill=w.task is not None)
 
 
 def _import_distributed():
@@ -120,7 +251,7 @@ class DaskExecutor(Executor):
     def describe(self) -> dict:
         return {"executor": self.name, "workers": self.n_workers, "scheduler": self.address}
 
-    def map(self, fn, shared, tasks, on_result):
+    def map(self, fn, shared, tasks, on_result, on_failure=None):
         from distributed import as_completed
         tasks = list(tasks)
         if not tasks:

@@ -60,7 +60,6 @@ goes on; failures are not cached.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
 import functools
 import hashlib
 import json
@@ -567,12 +566,13 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
     cases : list of Case
     freqs_hz : array, default :func:`default_frequencies` (40 points, 1–1000 Hz)
     workers : int
-        Processes (1 = in this process, no pool).
+        Processes of the local executor when ``executor`` is not given (1: in this process,
+        :class:`analysis.executor.InProcess`; more: :class:`analysis.executor.LocalProcesses`).
     cache_dir : path or None
         Cache directory (``None`` disables the cache).
     executor : analysis.executor.Executor, optional
-        Run the points on it (e.g. a Dask cluster, ``ehsa sweep --scheduler``) instead of the local pool
-        of ``workers`` processes.
+        Run the points on it (e.g. a Dask cluster, ``ehsa sweep --scheduler``) instead of the local
+        executor of ``workers`` processes.
 
     Returns
     -------
@@ -620,21 +620,14 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
     if todo:
         # longest first (high frequencies take the most integrator steps) for a balanced pool
         todo.sort(key=lambda tk: -tk[1])
-        if executor is not None:
-            executor.map(_point_task, None, todo, lambda i, pt: finish(todo[i], pt))
-        elif workers == 1 or len(todo) == 1:
-            for task in todo:
-                finish(task, _worker(task))
-        else:
-            with cf.ProcessPoolExecutor(max_workers=workers) as ex:
-                futs = {ex.submit(_worker, task): task for task in todo}
-                for fut in cf.as_completed(futs):
-                    task = futs[fut]
-                    try:
-                        pt = fut.result()
-                    except Exception as exc:  # a dead worker: record and go on
-                        pt = {"f_hz": task[1], "ok": False, "error": f"worker failed: {type(exc).__name__}: {exc}"}
-                    finish(task, pt)
+        if executor is None:
+            from .executor import InProcess, LocalProcesses
+            executor = InProcess() if workers == 1 or len(todo) == 1 else LocalProcesses(min(workers, len(todo)))
+
+        def failed(i, why, runtime):           # a dead worker: record the point and go on
+            return {"f_hz": todo[i][1], "ok": False, "error": f"worker failed: {why}"}
+
+        executor.map(_point_task, None, todo, lambda i, pt: finish(todo[i], pt), on_failure=failed)
     out = []
     for c in cases:
         pts = [results[c][float(f)] for f in freqs]
