@@ -51,8 +51,8 @@ def main(n: int = 32) -> str:
         rows.append((f"local Dask cluster (startup {start:.1f} s)", k, n, w2, cpu_workers, n / w2))
     lines = ["# Monte Carlo throughput (`python -m bench.montecarlo`)", "",
              f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared with other jobs "
-             "while measured); linear figures per unit (rest state, two linearisations, margins, blocked rod at "
-             f"±i_max), default tolerances, chunks of 4 units, {n} units.", "",
+             "while measured); linear figures per unit (regimes rest and sliding: two rest states, four "
+             f"linearisations, margins; blocked rod at ±i_max), default tolerances, chunks of 4 units, {n} units.", "",
              "| executor | workers | units | wall [s] | CPU [s] | units/s (wall) |", "|---|---:|---:|---:|---:|---:|"]
     for name, k, nn, w, c, ups in rows:
         lines.append(f"| {name} | {k} | {nn} | {w:.2f} | {c:.2f} | {ups:.1f} |")
