@@ -333,7 +333,7 @@ def run_case(case: Case) -> dict:
 
 
 # ------------------------------------------------------------------------------------------------
-# parallel driver (own small pool: a case that hangs is killed after CASE_TIMEOUT, the sweep goes on)
+# parallel driver (analysis.executor.LocalProcesses: a case that hangs is killed after CASE_TIMEOUT, the sweep goes on)
 # ------------------------------------------------------------------------------------------------
 
 def _progress_line(done, total, rec, stream):

@@ -48,8 +48,8 @@ the fundamental's RMS) is reported with each point.
 
 Campaign and cache
 ------------------
-:func:`run_campaign` runs many (case, frequency) points in parallel with a
-``ProcessPoolExecutor`` (2 workers by default), shows a progress bar on
+:func:`run_campaign` runs many (case, frequency) points in parallel on the executor
+layer (:class:`analysis.executor.LocalProcesses`, 2 workers by default, or a Dask cluster), shows a progress bar on
 stderr, and caches every point as one JSON file in ``.ehsa_cache/freq/``
 (overridable) named by the SHA-256 of every input: all parameter values, the
 conditions, the model options, the mode, frequency, amplitude, the fit

@@ -43,7 +43,8 @@ from ehsa_sym.parameters import PIPE_SUFFIX, ParameterSet
 from .pi_tuning import default_model_options
 from .requirements import load_requirements
 
-__all__ = ["requirement_limits", "run_montecarlo", "summarise", "first_order", "figure_gradients", "yield_interval", "to_markdown"]
+__all__ = ["requirement_limits", "run_montecarlo", "summarise", "first_order", "figure_gradients",
+           "yield_interval", "to_markdown"]
 
 DEFAULT_CHUNK = 4
 # |null bias| limit when the tolerance file sets none: 5 % of the 10 mA rated current (assumption: the thesis
