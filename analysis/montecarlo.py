@@ -25,7 +25,8 @@ Figures of a unit (all at the operating condition of the campaign):
 ``bandwidth_hz``       closed-loop −3 dB bandwidth (:func:`analysis.margins.analyse`), worst regime
 ``phase_margin_deg``   open-loop phase margin, worst regime
 ``gain_margin_db``     open-loop gain margin, worst regime
-``<figure>_<regime>``  each of the three in each regime (e.g. ``gain_margin_db_sliding``)
+``<figure>_<regime>``  each of the three in each regime (e.g. ``gain_margin_db_sliding``; with set
+                       amplitudes for the describing regime, ``gain_margin_db_describing0.2``)
 ``inlet_flow_lpm``     the larger of the two jet pipes' inlet flows at the null
 ``inlet_flow_pipe1_lpm`` jet pipe 1's inlet flow (the figure the first-order propagation has)
 ``null_bias_ma``       null bias: the mean coil current at rest with zero rod error -- the current that
@@ -405,9 +406,58 @@ def evaluate_units(kernel: Kernel, pvecs) -> dict:
     return out
 
 
+def describing_names(amplitudes_v) -> tuple:
+    """Figures of the describing-function regime at each set amplitude: ``<figure>_describing<A>``."""
+    names = tuple(f"{f}_describing{a:g}" for a in amplitudes_v for f in REGIME_FIGURES)
+    for n in names:
+        FIGURE_UNITS.setdefault(n, FIGURE_UNITS[n.rsplit("_", 1)[0]])
+    return names
+
+
+def describing_figures(params: ParameterSet, amplitudes_v, conditions: Conditions | None = None,
+                       model_options: dict | None = None) -> dict:
+    """Margins and bandwidth of one unit in the describing-function regime at each set amplitude [V]
+    (:func:`analysis.describing.describing_margins`, evaluated by the worker on its own model: the harmonic
+    balance is a Python iteration over linearised blocks, not one CasADi Function).  NaN where it fails or
+    the balance does not converge at every frequency."""
+    from .describing import describing_margins
+    out = {}
+    for a in amplitudes_v:
+        try:
+            d = describing_margins(float(a), conditions=conditions, params=params, model_options=model_options)
+            ok = bool(d.get("all_converged"))
+        except Exception:        # recorded as NaN: the unit fails the figure, the campaign goes on
+            d, ok = {}, False
+        for f in REGIME_FIGURES:
+            v = d.get(f)            # None (e.g. no crossover): NaN, a figure that does not exist fails, as above
+            out[f"{f}_describing{a:g}"] = float(v) if (ok and v is not None) else float("nan")
+    return out
+
+
 def evaluate_chunk(kernel: Kernel, chunk: dict) -> dict:
-    """One executor task: ``chunk = {"index": k, "start": i0, "pvecs": array}`` → figures + the same index."""
+    """One executor task: ``chunk = {"index": k, "start": i0, "pvecs": array}`` → figures + the same index.
+
+    With ``chunk["describing"]`` (a list of set amplitudes [V]) each unit's describing-function figures are
+    added (:func:`describing_figures`) and the worst-regime figures (``bandwidth_hz``, ``phase_margin_deg``,
+    ``gain_margin_db``) take them into account.
+    """
     res = evaluate_units(kernel, chunk["pvecs"])
+    amps = list(chunk.get("describing") or ())
+    if amps:
+        names = kernel.meta["param_names"]
+        rows = []
+        for r, pvec in enumerate(np.atleast_2d(chunk["pvecs"])):
+            ps = ParameterSet(dict(zip(names, pvec)))
+            c = Conditions(fluid=kernel.meta["fluid"], temperature=ps["T"], supply_pressure=ps["p_s"],
+                           return_pressure=ps["p_r"])
+            rows.append(describing_figures(ps, amps, c, kernel.meta["model_options"]) if res["converged"][r]
+                        else {k: float("nan") for k in describing_names(amps)})
+        for k in describing_names(amps):
+            res[k] = np.array([row[k] for row in rows])
+        for key in REGIME_FIGURES:           # the requirement is checked at the worst regime, describing included
+            for a in amps:
+                dv = res[f"{key}_describing{a:g}"]
+                res[key] = np.where(np.isfinite(res[key]) & np.isfinite(dv), np.minimum(res[key], dv), np.nan)
     res = {k: v.tolist() for k, v in res.items()}
     res.update(index=int(chunk["index"]), start=int(chunk["start"]), n=len(chunk["pvecs"]))
     return res

@@ -358,17 +358,18 @@ class _Bar:
         self.stream.flush()
 
 
-def _identity(n, seed, tolerances, chunk, conditions, opts, nonlinear, pvecs, regimes) -> dict:
+def _identity(n, seed, tolerances, chunk, conditions, opts, nonlinear, pvecs, regimes, describing=()) -> dict:
     h = hashlib.sha256(np.ascontiguousarray(pvecs).tobytes()).hexdigest()[:16]
     return {"samples": int(n), "seed": int(seed), "method": tolerances.method, "tolerances": tolerances.digest(),
             "chunk_size": int(chunk), "fluid": conditions.fluid, "model_options": opts, "nonlinear": bool(nonlinear),
-            "units_digest": h, "regimes": list(regimes)}
+            "units_digest": h, "regimes": list(regimes), "describing_v": [float(a) for a in describing]}
 
 
 def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, seed: int = 0,
                    executor: Executor | None = None, nonlinear: bool = False, out=None, resume: bool = False,
                    chunk_size: int = DEFAULT_CHUNK, progress=None, requirements_file=None,
-                   limits: dict | None = None, propagate: bool = True, regimes=amc.DEFAULT_REGIMES) -> dict:
+                   limits: dict | None = None, propagate: bool = True, regimes=amc.DEFAULT_REGIMES,
+                   describing_amplitudes=()) -> dict:
     """Run a Monte Carlo campaign and return its report (a JSON-ready dict).
 
     Parameters
@@ -399,9 +400,17 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
     regimes : sequence of {"rest", "sliding"}
         Small-signal regimes of the bandwidth and margins (default both); each unit's requirement is checked
         at its worst regime, and each regime's figures are reported as ``<figure>_<regime>``.
+    describing_amplitudes : sequence of float
+        Set amplitudes [V] at which the describing-function regime is evaluated as well
+        (:func:`analysis.describing.describing_margins`, ≈ 2 s per unit and amplitude; figures
+        ``<figure>_describing<A>``, included in the worst regime).  Default none.
     """
     tol = tolerances if isinstance(tolerances, ToleranceSet) else load_tolerances(tolerances)
     regimes = amc.check_regimes(regimes)
+    describing_amplitudes = [float(a) for a in describing_amplitudes]
+    for a in describing_amplitudes:
+        if not (math.isfinite(a) and 0 < a <= 10):
+            raise ValueError(f"describing amplitude {a:g} V is outside the valid range (0, 10] V")
     if not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size = {chunk_size!r} must be a positive integer")
     if not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -418,8 +427,9 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
     t0, cpu0 = time.perf_counter(), time.process_time()
     kernel = amc.build_kernel(conditions, opts, regimes)
     pvecs = amc.parameter_vectors(kernel, units)
-    ident = _identity(samples, seed, tol, chunk_size, conditions, opts, nonlinear, pvecs, regimes)
-    chunks = [{"index": k, "start": s, "pvecs": pvecs[s:s + chunk_size]}
+    ident = _identity(samples, seed, tol, chunk_size, conditions, opts, nonlinear, pvecs, regimes,
+                      describing_amplitudes)
+    chunks = [{"index": k, "start": s, "pvecs": pvecs[s:s + chunk_size], "describing": describing_amplitudes}
               for k, s in enumerate(range(0, samples, chunk_size))]
     done = {}
     chunk_dir = None
@@ -459,7 +469,8 @@ def run_montecarlo(samples: int, tolerances: ToleranceSet | str | None = None, s
 
     fn = amc.evaluate_chunk_nonlinear if nonlinear else amc.evaluate_chunk
     executor.map(fn, kernel, todo, on_result)
-    keys = list(kernel.meta["figures"]) + (list(amc.NONLINEAR_FIGURES) if nonlinear else []) + ["converged"]
+    keys = (list(kernel.meta["figures"]) + list(amc.describing_names(describing_amplitudes))
+            + (list(amc.NONLINEAR_FIGURES) if nonlinear else []) + ["converged"])
     figures = {k: np.concatenate([np.asarray(done[c["index"]][k], dtype=bool if k == "converged" else float)
                                   for c in chunks]) for k in keys}
     report = summarise(figures, draws, tol, lim)

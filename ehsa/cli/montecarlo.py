@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import sys
 
+from .sweep import float_list
 from .common import int_range
 
 EXAMPLES = ["ehsa montecarlo --samples 64 --seed 1",
@@ -42,6 +43,9 @@ def add_parser(sub):
     p.add_argument("--regimes", default="rest,sliding", metavar="LIST",
                    help="small-signal regimes of the margins and bandwidth, comma-separated (rest, sliding; default "
                         "both); the requirement is checked at the worst regime")
+    p.add_argument("--describing", type=float_list("V"), default=[], metavar="V,V,…",
+                   help="also the describing-function regime at these set amplitudes [V] (≈ 2 s per unit and "
+                        "amplitude); included in the worst regime")
     p.add_argument("--nonlinear", action="store_true", help="also the step / trapezoid / sine figures (IDAS, slow)")
     p.add_argument("--out", default="out/montecarlo", metavar="DIR", help="output directory (default out/montecarlo)")
     p.add_argument("--resume", action="store_true", help="keep the chunks already in --out (same campaign)")
@@ -56,6 +60,9 @@ def run(args) -> int:
     from design.montecarlo import json_summary, run_montecarlo, write_outputs
 
     from analysis.montecarlo import check_regimes
+    for a in args.describing:
+        if not 0 < a <= 10:
+            raise ValueError(f"describing amplitude {a:g} V is outside the valid range (0, 10] V")
     regimes = check_regimes([r.strip() for r in args.regimes.split(",") if r.strip()])   # ValueError → exit 2
     tol = load_tolerances(args.tolerances)               # bad file: ValueError → one line, exit 2
     units, _, _ = tol.sample(args.samples, args.seed)      # every unit valid before any work starts
@@ -67,7 +74,8 @@ def run(args) -> int:
         stream = None if args.quiet else sys.stderr      # the bar goes to stderr (stdout stays the JSON)
         rep = run_montecarlo(args.samples, tol, seed=args.seed, executor=ex, nonlinear=args.nonlinear, out=args.out,
                              resume=args.resume, chunk_size=args.chunk_size, progress=stream,
-                             requirements_file=args.requirements, regimes=regimes)
+                             requirements_file=args.requirements, regimes=regimes,
+                             describing_amplitudes=args.describing)
     files = write_outputs(rep, args.out)
     if args.json:
         print(json.dumps(json_summary(rep)))

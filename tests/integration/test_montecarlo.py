@@ -228,3 +228,25 @@ def test_cli_json_and_bad_input(tmp_path, capsys):
     assert not (tmp_path / "b").exists()                                   # before any work
     assert main(["montecarlo", "--samples", "4", "--scheduler", "not-an-address"]) == 2
     assert "not an address" in capsys.readouterr().err
+
+
+def test_the_describing_regime_of_a_chunk_is_describing_margins_and_enters_the_worst_regime(kernel):
+    """--describing: a chunk's <figure>_describing<A> of the nominal unit are analysis.describing's
+    describing_margins at that amplitude (to 1e-9), and the plain (worst-regime) figures take them in."""
+    from analysis.describing import describing_margins
+    from analysis.simulation import Conditions
+    pv = amc.parameter_vectors(kernel, [ParameterSet()])
+    plain = amc.evaluate_chunk(kernel, {"index": 0, "start": 0, "pvecs": pv})
+    res = amc.evaluate_chunk(kernel, {"index": 0, "start": 0, "pvecs": pv, "describing": [0.02, 0.2]})
+    for a in (0.02, 0.2):
+        d = describing_margins(a, conditions=Conditions(), params=ParameterSet(),
+                               model_options=default_model_options())
+        assert res[f"gain_margin_db_describing{a:g}"][0] == pytest.approx(d["gain_margin_db"], rel=1e-9)
+        assert res[f"phase_margin_deg_describing{a:g}"][0] == pytest.approx(d["phase_margin_deg"], rel=1e-9)
+        assert res[f"bandwidth_hz_describing{a:g}"][0] == pytest.approx(d["bandwidth_hz"], rel=1e-9)
+    for key in ("gain_margin_db", "phase_margin_deg", "bandwidth_hz"):
+        worst = min([plain[key][0]] + [res[f"{key}_describing{a:g}"][0] for a in (0.02, 0.2)])
+        assert res[key][0] == pytest.approx(worst, rel=1e-12)
+    # at 0.02 V the describing loop is near the rest linearisation but below it (docs/linearisation.md §8)
+    assert res["gain_margin_db_describing0.02"][0] < plain["gain_margin_db_rest"][0]
+    assert res["gain_margin_db_describing0.2"][0] == pytest.approx(8.4, abs=0.1)
