@@ -134,7 +134,9 @@ def readme_section(res) -> str:
                  "spacing is a parameter, chunks are 500 output points), compiled by CasADi's `jit` with the "
                  "system C compiler and cached on disk (`~/.cache/ehsa/compiled`, keyed by the serialised DAE, "
                  "the integrator options, the CasADi version and the compiler flags; `EHSA_CACHE_DIR` moves it, "
-                 "`EHSA_COMPILE=0` or no C compiler gives the interpreted path, with the same results); signals "
+                 "`EHSA_COMPILE=0` or no C compiler gives the interpreted path, with the same results; the first run of "
+                 "a model and tolerance on a machine pays the compilation, ≈ 5–10 s, later processes load it in "
+                 "≈ 10 ms); signals "
                  "are computed only when asked for; the default tolerances are rtol 1e-4 / atol 1e-5 (rod and "
                  "load velocities 10× tighter), which keep the rod within 0.1 µm of a 1e-10 reference on the "
                  "three thesis scenarios (a test).")
