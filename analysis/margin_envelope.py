@@ -416,7 +416,6 @@ def figures(rep: dict) -> list[tuple[str, bytes]]:
     rows = [r for r in rep["rows"] if "error" not in r]
     out = []
     keys = ["phase_margin_deg", "gain_margin_db", "bandwidth_hz", "resonance_peak_db"]
-    targets = {"phase_margin_deg": PM_TARGET_DEG, "gain_margin_db": GM_TARGET_DB}
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     series = [(reg, None) for reg in rep["regimes"] if reg != "describing"]
     series += [("describing", a) for a in rep["amplitudes_v"]]
@@ -431,14 +430,7 @@ def figures(rep: dict) -> list[tuple[str, bytes]]:
             lab = reg + (f" {amp:g} V" if amp else "")
             line, = ax.plot(temps, lo if METRICS[key][0] == "min" else hi, "o-", label=f"{lab} (worst)")
             ax.fill_between(temps, lo, hi, color=line.get_color(), alpha=0.15)
-        if key in targets:
-            ax.axhline(targets[key], color="r", ls=":", label=f"target {targets[key]:g} {METRICS[key][1]}")
-        if key == "bandwidth_hz":
-            ax.set_yscale("log")
-        ax.set(xlabel="temperature [°C]", ylabel=f"{METRICS[key][2]} [{METRICS[key][1]}]")
-        ax.grid(True, alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+        _finish_axis(ax, key, "temperature [°C]")
     fig.suptitle("Margins against temperature (band: spread over fluid, supply and return pressure)")
     fig.tight_layout()
     out.append(("margins_vs_temperature.png", _png(fig)))
@@ -455,20 +447,27 @@ def figures(rep: dict) -> list[tuple[str, bytes]]:
                 agg = min if METRICS[key][0] == "min" else max
                 ax.plot(amps, [agg(r[key] for r in sel if r["amplitude_v"] == a) for a in amps], "o-",
                         label=f"{t:g} °C")
-            if key in targets:
-                ax.axhline(targets[key], color="r", ls=":")
-            ax.set_xscale("log")
-            if key == "bandwidth_hz":
-                ax.set_yscale("log")
-            ax.set(xlabel="set amplitude [V]", ylabel=f"{METRICS[key][2]} [{METRICS[key][1]}]")
-            ax.grid(True, alpha=0.3)
-            if ax.get_legend_handles_labels()[0]:
-                ax.legend(fontsize=7)
+            _finish_axis(ax, key, "set amplitude [V]", log_x=True)
         fig.suptitle("Describing-function regime: worst over fluid and pressures, against set amplitude")
         fig.tight_layout()
         out.append(("margins_vs_amplitude.png", _png(fig)))
         plt.close(fig)
     return out
+
+
+def _finish_axis(ax, key, xlabel, log_x=False):
+    """Target line (PM, GM), log scales, labels, grid and legend of one panel of :func:`figures`."""
+    target = {"phase_margin_deg": PM_TARGET_DEG, "gain_margin_db": GM_TARGET_DB}.get(key)
+    if target is not None:
+        ax.axhline(target, color="r", ls=":", label=f"target {target:g} {METRICS[key][1]}")
+    if log_x:
+        ax.set_xscale("log")
+    if key == "bandwidth_hz":
+        ax.set_yscale("log")
+    ax.set(xlabel=xlabel, ylabel=f"{METRICS[key][2]} [{METRICS[key][1]}]")
+    ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
 
 
 def _png(fig) -> bytes:
