@@ -326,8 +326,34 @@ def linearise(op: OperatingPoint, inputs, outputs, name: str | None = None):
     cols = _input_columns(op, inputs)
     for n in outputs:
         _output_expr(op.model, n)
-    J = jacobians(op, outputs)
-    fx, fz, fu, gx, gz, gu, hx, hz, hu = (J[k] for k in ("f_x", "f_z", "f_u", "g_x", "g_z", "g_u", "h_x", "h_z", "h_u"))
+    A, B, C, D, names = state_space_matrices(jacobians(op, outputs), op.model.state_scale, op.model.state_names,
+                                             [c[0] for c in cols], [c[1] for c in cols])
+    return ct.ss(A, B, C, D, inputs=[c[2] for c in cols], outputs=list(outputs), states=names,
+                 name=name or f"ehsa_{op.drive}")
+
+
+def state_space_matrices(J: dict, state_scale, state_names, columns, column_scale):
+    """(A, B, C, D, state names) of the small-signal model from the scaled DAE Jacobians at a point.
+
+    The algebraic variables are eliminated (δz = −g_z⁻¹(g_x δx + g_u δu), index 1), the states taken to SI
+    with ``state_scale``, the input ``columns`` picked and multiplied by ``column_scale`` (e.g. 1/G for a
+    set-point voltage), and the LuGre bristle state folded into the rod position (:func:`_fold_presliding`).
+
+    Parameters
+    ----------
+    J : dict
+        ``f_x, f_z, f_u, g_x, g_z, g_u, h_x, h_z, h_u`` (:func:`jacobians`; arrays or CasADi DMs).
+    state_scale, state_names : sequence
+    columns : sequence of int
+    column_scale : sequence of float
+
+    Raises
+    ------
+    ValueError
+        g_z singular (condition > 1e14): the DAE is not index 1 at this point.
+    """
+    fx, fz, fu, gx, gz, gu, hx, hz, hu = (np.array(ca.DM(J[k])) for k in
+                                          ("f_x", "f_z", "f_u", "g_x", "g_z", "g_u", "h_x", "h_z", "h_u"))
     if gz.size:
         cond = np.linalg.cond(gz)
         if not np.isfinite(cond) or cond > 1e14:
@@ -338,18 +364,14 @@ def linearise(op: OperatingPoint, inputs, outputs, name: str | None = None):
         Cs, Ds = hx - hz @ Kx, hu - hz @ Ku
     else:
         As, Bs, Cs, Ds = fx, fu, hx, hu
-    idx = [c[0] for c in cols]
-    colscale = np.array([c[1] for c in cols])
-    Bs = Bs[:, idx] * colscale
-    Ds = Ds[:, idx] * colscale
-    S = op.model.state_scale
+    idx = list(columns)
+    colscale = np.asarray(column_scale, dtype=float)
+    S = np.asarray(state_scale, dtype=float)
     A = (S[:, None] * As) / S[None, :]
-    B = S[:, None] * Bs
+    B = S[:, None] * (Bs[:, idx] * colscale)
     C = Cs / S[None, :]
-    D = Ds
-    A, B, C, names = _fold_presliding(A, B, C, list(op.model.state_names))
-    return ct.ss(A, B, C, D, inputs=[c[2] for c in cols], outputs=list(outputs), states=names,
-                 name=name or f"ehsa_{op.drive}")
+    A, B, C, names = _fold_presliding(A, B, C, list(state_names))
+    return A, B, C, Ds[:, idx] * colscale, names
 
 
 def _fold_presliding(A, B, C, names):

@@ -277,24 +277,14 @@ def _physical_w(meta, xs):
     return True
 
 
+_JAC_KEYS = ("f_x", "f_z", "f_u", "g_x", "g_z", "g_u", "h_x", "h_z", "h_u")
+
+
 def _state_space(J, scale, names, col, col_scale):
-    """The elimination of :func:`analysis.linearise.linearise` on raw scaled Jacobians (one input, one output)."""
-    from .linearise import _fold_presliding
-    fx, fz, fu, gx, gz, gu, hx, hz, hu = (np.array(ca.DM(v)) for v in J)
-    if gz.size:
-        Kx = np.linalg.solve(gz, gx)
-        Ku = np.linalg.solve(gz, gu)
-        As, Bs = fx - fz @ Kx, fu - fz @ Ku
-        Cs, Ds = hx - hz @ Kx, hu - hz @ Ku
-    else:
-        As, Bs, Cs, Ds = fx, fu, hx, hu
-    Bs = Bs[:, [col]] * col_scale
-    Ds = Ds[:, [col]] * col_scale
-    A = (scale[:, None] * As) / scale[None, :]
-    B = scale[:, None] * Bs
-    C = Cs / scale[None, :]
-    A, B, C, _ = _fold_presliding(A, B, C, list(names))
-    return A, B, C, Ds
+    """:func:`analysis.linearise.state_space_matrices` on the kernel's raw scaled Jacobians (one input)."""
+    from .linearise import state_space_matrices
+    A, B, C, D, _ = state_space_matrices(dict(zip(_JAC_KEYS, J)), scale, names, [col], [col_scale])
+    return A, B, C, D
 
 
 class _SS:
