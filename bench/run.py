@@ -209,8 +209,6 @@ def evaluate_targets(res: dict) -> list:
 def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     from . import cases as C
     from .machine import machine_facts
-    from .report import write_markdown
-    from analysis.io import atomic_write_json
 
     cfg = MODES[mode]
     t_start = time.perf_counter()
@@ -291,6 +289,14 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
         res["targets"] = evaluate_targets(res)
         res["loadavg_end"] = _loadavg()
         res["total_wall_s"] = time.perf_counter() - t_start
+    _render(res, out_dir)
+    return res
+
+
+def _render(res: dict, out_dir: Path) -> None:
+    """Write results.json, results.md and the work–precision plot; the README section when ``out_dir`` is bench/."""
+    from analysis.io import atomic_write_json
+    from .report import update_readme, write_markdown
     wp = res["cases"].get("work_precision")
     if isinstance(wp, dict) and "failed" not in wp:
         from .speed import plot_work_precision
@@ -298,27 +304,16 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     atomic_write_json(out_dir / "results.json", _json_safe(res))
     write_markdown(res, out_dir / "results.md")
     if out_dir.resolve() == HERE.resolve():
-        from .report import update_readme
         update_readme(res, HERE.parent / "README.md")
-    return res
 
 
 def render_only(out_dir=HERE) -> int:
     """Re-render results.md, the work–precision plot and the README section from results.json (no runs)."""
     import json
-    from analysis.io import atomic_write_json
-    from .report import update_readme, write_markdown
     out_dir = Path(out_dir)
     res = json.loads((out_dir / "results.json").read_text())
     res["targets"] = evaluate_targets(res)
-    wp = res["cases"].get("work_precision")
-    if isinstance(wp, dict) and "failed" not in wp:
-        from .speed import plot_work_precision
-        res["work_precision_plot"] = plot_work_precision(wp, out_dir / "work_precision.png")
-    atomic_write_json(out_dir / "results.json", _json_safe(res))
-    write_markdown(res, out_dir / "results.md")
-    if out_dir.resolve() == HERE.resolve():
-        update_readme(res, HERE.parent / "README.md")
+    _render(res, out_dir)
     print(f"rendered {out_dir / 'results.md'} from {out_dir / 'results.json'}", file=sys.stderr)
     return 0
 
