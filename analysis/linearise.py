@@ -40,6 +40,19 @@ anti-windup clamp, jet-pipe stop, cage and end stops are at the same point of
 their smooth laws (centred, inside their bands) in both.  For a given set
 amplitude, :mod:`analysis.describing` gives the describing-function response.
 
+Moving points (``trajectory_point``)
+-----------------------------------
+A rod sliding at a steady speed along a set-point ramp is not an equilibrium (ẋ = v ≠ 0, the spring
+force and the chamber pressures drift with the position), so :func:`operating_point` cannot give it.
+:func:`trajectory_point` takes the state of a simulated trajectory at one instant instead.  The
+deviation δ of a second run from that trajectory (the same run with a small superposed input) obeys
+δẋ = A(t)·δx + B(t)·δu with the Jacobians along the trajectory: the drift of the trajectory itself
+(f ≠ 0) drops out of the deviation, and the slow change of A(t) (spring force, pressures and jet-pipe
+deflection along the ramp) is frozen at the chosen instant (the middle of a fit window).  With
+``friction_law="viscous"`` the Jacobian is that of the sliding regime's model (γ·v only, no bristle
+state) at the trajectory's state; with the model's own LuGre law the bristle state is kept (it does
+not fold at a moving point: its row is ż = −σ₀·|v|/g(v)·δz + …, a fast, decoupled relaxation).
+
 How the smoothing widths enter the small-signal model
 -----------------------------------------------------
 The model is smooth by construction (``ehsa_sym.smooth``); each smoothing
@@ -87,8 +100,8 @@ from ehsa_sym.parameters import ParameterSet
 
 from .simulation import Conditions, equilibrium, get_model
 
-__all__ = ["OperatingPoint", "operating_point", "linearise", "open_loop", "closed_loop", "jet_pipe",
-           "transfer", "LOOPS", "REGIMES", "regime_options"]
+__all__ = ["OperatingPoint", "operating_point", "trajectory_point", "linearise", "open_loop", "closed_loop",
+           "jet_pipe", "transfer", "LOOPS", "REGIMES", "regime_options"]
 
 LOOPS = ("open", "closed", "jet-pipe")
 REGIMES = ("rest", "sliding")
@@ -247,6 +260,88 @@ def operating_point(conditions: Conditions | None = None, params: ParameterSet |
     return OperatingPoint(model=model, params=params, conditions=conditions, drive=drive, x_set=x_set,
                           x0=np.asarray(x0, float), z0=np.asarray(z0, float), u0=np.asarray(u0, float),
                           pvec=pvec, signals=signals, residual=_max_residual(model, x0, z0, u0, pvec))
+
+
+def trajectory_point(result, t: float, drive: str = "closed", friction_law: str = "viscous") -> OperatingPoint:
+    """Operating point at the state of a simulated trajectory at time ``t`` (a moving, non-equilibrium point).
+
+    The small-signal model about it describes the deviation of a neighbouring run from the trajectory
+    (see "Moving points" in the module docstring): ``linearise(trajectory_point(res, t), ...)``, or
+    ``open_loop(op=trajectory_point(res, t, drive="open"), regime="sliding")``.
+
+    Parameters
+    ----------
+    result : analysis.simulation.SimulationResult
+        A closed-loop run of ``simulate`` (any friction law; the LuGre default keeps its bristle state).
+    t : float
+        Time [s] within the run; the nearest output point is taken.
+    drive : {"closed", "open", "coil_voltage", "current"}
+        The model linearised at that state.  ``"open"`` takes the run's error as its input ``v_err_in``,
+        ``"coil_voltage"`` the coil voltage ``v_com``, ``"current"`` the coil current ``i_sv``, so that
+        every drive is at the *same* physical state.
+    friction_law : {"viscous", "lugre", "tanh"}
+        The friction law of the linearised model.  ``"viscous"`` (default) is the sliding regime's
+        model (``regime_options("sliding")``): its Jacobian at the trajectory's state; the bristle state
+        of a LuGre run is dropped.  The run's own law keeps every state.
+
+    Returns
+    -------
+    OperatingPoint
+        ``x_set`` is the set point at ``t``; the set-point input holds that value (``x_set_c0``, as the
+        Jacobians are taken with the model's time at 0); ``residual`` is the largest scaled algebraic
+        residual only (the state rates are those of the motion, not zero); ``signals`` holds every model
+        signal at the point plus ``"t"``.
+
+    Raises
+    ------
+    ValueError
+        ``t`` outside the run, a drive or friction law that is unknown, a run that is not closed-loop,
+        or a linearised model that needs a state the run does not have.
+    """
+    opts = dict(result.model_options)
+    if opts.get("drive") != "closed":
+        raise ValueError(f"trajectory_point needs a closed-loop run, this one has drive '{opts.get('drive')}'")
+    if drive not in ("closed", "open", "coil_voltage", "current"):
+        raise ValueError(f"drive '{drive}' is unknown; valid: closed, open, coil_voltage, current")
+    from ehsa_sym.actuator import FRICTION_LAWS
+    if friction_law not in FRICTION_LAWS:
+        raise ValueError(f"friction_law '{friction_law}' is unknown; valid: {', '.join(FRICTION_LAWS)}")
+    tt = np.asarray(result.t, dtype=float)
+    t = float(t)
+    if not (np.isfinite(t) and tt[0] <= t <= tt[-1]):
+        raise ValueError(f"t = {t!r} s is outside the run, valid range [{tt[0]:g}, {tt[-1]:g}] s")
+    k = int(np.argmin(np.abs(tt - t)))
+    fluid = opts.pop("fluid")
+    opts.pop("drive")
+    run_model = get_model(drive="closed", fluid=fluid, **opts)
+    opts["friction_law"] = friction_law
+    model = get_model(drive=drive, fluid=fluid, **opts)
+    si = dict(zip(run_model.state_names, np.asarray(result.states)[:, k]))
+    missing = [n for n in model.state_names if n not in si]
+    if missing:
+        raise ValueError(f"the run has no state {', '.join(missing)} for the friction_law '{friction_law}' model")
+    if model.alg_names != run_model.alg_names:
+        raise ValueError("the run and the linearised model differ in their algebraic variables")
+    x0 = np.array([si[n] for n in model.state_names]) / model.state_scale
+    z0 = np.asarray(result.alg)[:, k] / model.alg_scale
+    sig = result.signals
+    x_set = float(sig["x_set"][k])
+    common = {"f_ext": float(sig["f_ext"][k])}       # and the SCAS on (input_vector's default)
+    values = {"closed": {"x_set_c0": x_set}, "open": {"v_err_in": float(sig["v_err"][k])},
+              "coil_voltage": {"v_com_in": float(sig["v_com"][k])}, "current": {"i_in": float(sig["i_sv"][k])}}[drive]
+    u0 = model.input_vector(**values, **common)
+    params = result.params
+    pvec = model.parameter_vector(params)
+    _, alg = model.residual_function()(x0, z0, u0, pvec, 0.0)
+    res_alg = float(np.max(np.abs(np.array(alg)))) if model.z.numel() else 0.0
+    vals = model.signal_function()(x0, z0, u0, pvec, 0.0)
+    vals = vals if isinstance(vals, (list, tuple)) else [vals]
+    signals = {n: float(v) for n, v in zip(model.signal_names(), vals)}
+    signals["t"] = float(tt[k])
+    T = params["T"]
+    conditions = Conditions(fluid=fluid, temperature=T, supply_pressure=params["p_s"], return_pressure=params["p_r"])
+    return OperatingPoint(model=model, params=params, conditions=conditions, drive=drive, x_set=x_set, x0=x0, z0=z0,
+                          u0=u0, pvec=pvec, signals=signals, residual=res_alg)
 
 
 @functools.lru_cache(maxsize=64)
