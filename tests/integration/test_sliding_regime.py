@@ -144,15 +144,31 @@ def test_bad_input():
         reference_run(Conditions(temperature=233.15))
 
 
+@pytest.fixture(scope="module")
+def hot():
+    return sliding_check(FREQS, AMPLITUDES, HOT)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("amplitude", AMPLITUDES)
-def test_hot_sliding_linearisation_matches_in_its_own_regime(amplitude):
-    # 135 °C, 17 MPa: the same check (40 mV dips to 7 mm/s at 350 Hz, 0.93 dB / 3.8°)
-    r = sliding_check(FREQS, (amplitude,), HOT)
-    assert not any(p["reverses"] for p in r["points"])
+def test_hot_sliding_linearisation_matches_in_its_own_regime(hot, amplitude):
+    # 135 °C, 17 MPa: the same check (40 mV dips to 7 mm/s at 350 Hz: 0.93 dB / 3.8°)
+    pts = _points(hot, amplitude)
+    assert not any(p["reverses"] for p in pts)
     for loop in ("closed", "open"):
-        db, deg = r["max_gap"][f"moving_{loop}"]
+        db, deg = _max_gap(pts, f"gap_moving_{loop}")
         assert db <= TOL_DB and deg <= TOL_DEG, (loop, db, deg)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "at 135 °C the centred sliding model misses the sliding rod's closed loop already at 3 mV: 1.07 dB at "
+    "420 Hz and 10.6° at 350 Hz (the moving-point model: 0.04 dB, 0.2°); the jet pipe at 78 µm instead of "
+    "the null changes the loop near its closed-loop peak. The open loop stays within 0.44 dB / 3.7°, the "
+    "margins within 0.07 dB / 0.9°"))
+def test_hot_centred_sliding_linearisation_at_the_small_amplitude(hot):
+    db, deg = _max_gap(_points(hot, 0.003), "gap_centred_closed")
+    assert db <= TOL_DB and deg <= TOL_DEG
 
 
 @pytest.mark.slow
