@@ -122,8 +122,8 @@ def test_at_50_mV_the_jet_pipe_reaches_its_stop(beyond):
 @pytest.mark.xfail(strict=True, reason=(
     "at 50 mV the sine takes the jet pipe, biased to 76 µm by the ramp's flow, onto its stop (120 µm): the "
     "closed loop falls 2.0 dB / 7.1° below the moving-point sliding model at 350 Hz (in-loop open loop "
-    "1.03 dB). It is the stop, not the friction: without the Stribeck hump (a_stribeck = 0) the gap is the "
-    "same to 0.01 dB, although the rod dips to 6 mm/s"))
+    "1.03 dB). It is the stop, not the friction: without the Stribeck hump (a_stribeck = 0) the gap at 350 Hz "
+    "is the same to 0.015 dB, although the rod dips to 6 mm/s"))
 def test_sliding_linearisation_beyond_the_jet_pipe_stop(beyond):
     for loop in ("closed", "open"):
         db, deg = _max_gap(beyond["points"], f"gap_moving_{loop}")
