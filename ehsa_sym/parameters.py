@@ -352,8 +352,13 @@ _REG += [_deviation_entry(_BY_NAME[n]) for n in PER_PIPE]
 REGISTRY: dict[str, Parameter] = {p.name: p for p in _REG}
 
 
+def _unit(p: Parameter) -> str:
+    """The unit as printed after a number ('' for a dimensionless parameter, registered as '-')."""
+    return "" if p.unit in ("-", "") else f" {p.unit}"
+
+
 def _fmt_range(p: Parameter) -> str:
-    return f"[{p.bounds[0]:g}, {p.bounds[1]:g}] {p.unit}"
+    return f"[{p.bounds[0]:g}, {p.bounds[1]:g}]{_unit(p)}"
 
 
 class ParameterSet(Mapping[str, float]):
@@ -379,12 +384,14 @@ class ParameterSet(Mapping[str, float]):
         if name not in REGISTRY:
             raise ValueError(f"parameter '{name}' is unknown; see `ehsa params` for the valid names")
         p = REGISTRY[name]
+        if isinstance(value, (bool, str)):     # JSON true/false or a quoted number: not a value of a quantity
+            raise ValueError(f"parameter '{name}' = {value!r} is not a number; valid range {_fmt_range(p)}")
         try:
             v = float(value)
         except (TypeError, ValueError):
             raise ValueError(f"parameter '{name}' = {value!r} is not a number; valid range {_fmt_range(p)}") from None
         if not math.isfinite(v) or not (p.bounds[0] <= v <= p.bounds[1]):
-            raise ValueError(f"parameter '{name}' = {v:g} {p.unit} is outside the valid range {_fmt_range(p)}")
+            raise ValueError(f"parameter '{name}' = {v:g}{_unit(p)} is outside the valid range {_fmt_range(p)}")
         return v
 
     def _cross_check(self):

@@ -49,6 +49,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_output_path(path, kind="dir"):
+    """Refuse an output path that cannot be written, before any computation (exit 2).
+
+    ``kind`` is ``"dir"`` (the command writes files into ``path``) or ``"file"`` (``path`` is the file).
+    The nearest existing ancestor must be a directory in which a file can be created: probed by creating
+    and removing a temporary file (permission bits alone do not tell, e.g. for root under /proc).
+    Nothing is left behind."""
+    import os
+    import tempfile
+    from pathlib import Path
+    p = Path(path)
+    if p.exists():
+        if kind == "dir" and not p.is_dir():
+            raise CLIError(f"--out {path}: exists and is not a directory")
+        if kind == "file" and p.is_dir():
+            raise CLIError(f"--out {path}: is a directory, expected a file name")
+    probe_dir = p if kind == "dir" else p.parent
+    anc = probe_dir if str(probe_dir) else Path(".")
+    while not anc.exists():
+        if anc.parent == anc:
+            break
+        anc = anc.parent
+    if not anc.is_dir():
+        raise CLIError(f"--out {path}: '{anc}' is not a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".ehsa-probe-", dir=anc)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise CLIError(f"--out {path}: cannot write in '{anc}' ({exc.strerror or exc})") from None
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
@@ -61,12 +93,21 @@ def main(argv=None) -> int:
         if not getattr(args, "command", None):
             parser.print_help()
             return 2
+        if isinstance(getattr(args, "out", None), str):
+            check_output_path(args.out, getattr(args, "_out_kind", "dir"))
         return int(args._run(args) or 0)
     except CLIError as exc:
         print(f"ehsa: error: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:
         print(f"ehsa: error: {str(exc).splitlines()[0] if str(exc) else 'invalid input'}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.filename is None:
+            print(f"ehsa: internal error (OSError): {str(exc).splitlines()[0] if str(exc) else ''}", file=sys.stderr)
+            return 1
+        # a path that cannot be written or read after the pre-check (e.g. removed meanwhile): the user's path
+        print(f"ehsa: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ehsa: interrupted", file=sys.stderr)

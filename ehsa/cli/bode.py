@@ -103,6 +103,10 @@ def _check_args(args):
                              f"(got --regime {args.regime}); the nonlinear sine amplitude is --amplitude-volts")
         if not 0 < args.amplitude <= 10:
             raise ValueError(f"--amplitude {args.amplitude:g} is outside the valid range (0, 10] V")
+    if args.regime == "sliding" and args.method != "linear":
+        raise ValueError(f"--regime sliding --method {args.method}: a sine sweep reverses the rod, so it does not "
+                         f"measure the sliding regime; valid: --method linear (the nonlinear check of the sliding "
+                         f"regime is analysis.sliding_check, a sine on a set-point ramp)")
     if args.regime == "describing":
         if args.loop == "jet-pipe":
             raise ValueError("--regime describing is for the position loop: valid --loop open or closed, "
@@ -372,9 +376,10 @@ def run(args) -> int:
         curves = [dict(c, G=np.asarray(c["G"]) / g0) for c in curves]
         ylabel = f"x_jp/i_sv relative to {g0:.4g} mm/mA [dB]"   # m/A = mm/mA
         result["static_gain_m_per_a"] = g0
-    png = out / f"bode_{loop.replace('-', '_')}.png"
+    stem = output_stem(loop, args.regime, amplitude)
+    png = out / f"{stem}.png"
     bode_figure(png, curves, title=title, markers=marks, hlines=hl, phase_lines=ph_lines, ylabel=ylabel)
-    csv = out / f"bode_{loop.replace('-', '_')}.csv"
+    csv = out / f"{stem}.csv"
     _write_csv(csv, curves)
     result["files"] = [str(png), str(csv)]
     if args.json:
@@ -404,26 +409,47 @@ def _json_clean(obj):
     return obj
 
 
+def output_stem(loop, regime="rest", amplitude=None):
+    """File stem of one diagram: ``bode_<loop>`` at rest, ``bode_<loop>_sliding`` and
+    ``bode_<loop>_describing_<A>V`` in the other regimes (so runs in different regimes do not overwrite
+    each other's files)."""
+    stem = f"bode_{loop.replace('-', '_')}"
+    if regime == "sliding":
+        stem += "_sliding"
+    elif regime == "describing":
+        stem += f"_describing_{amplitude:g}V".replace(".", "p")
+    return stem
+
+
 def _write_csv(path, curves):
+    """One row per frequency of every curve; the curve label is quoted by the csv module when it holds a comma
+    ("describing function, 5 V"), so every row has the header's six fields."""
+    import csv
+    import io
     from analysis.io import atomic_write_text
-    lines = ["curve,f_hz,magnitude_db,phase_deg,re,im"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["curve", "f_hz", "magnitude_db", "phase_deg", "re", "im"])
     for c in curves:
         ph = unwrap_deg(c["G"])
         for f, g, p in zip(c["f"], c["G"], ph):
             db = 20 * math.log10(abs(g)) if np.isfinite(g) and abs(g) > 0 else float("nan")
-            lines.append(f"{c['label']},{f:.9g},{db:.9g},{p:.9g},{g.real:.9g},{g.imag:.9g}")
-    atomic_write_text(path, "\n".join(lines) + "\n")
+            w.writerow([c["label"], f"{f:.9g}", f"{db:.9g}", f"{p:.9g}", f"{g.real:.9g}", f"{g.imag:.9g}"])
+    atomic_write_text(path, buf.getvalue())
 
 
 def _print_summary(r, loop, args):
-    reg = "" if r.get("regime", "rest") == "rest" else f", regime {r['regime']}"
+    reg = f", regime {r.get('regime') or 'rest'}"
     amp = "" if r.get("amplitude") is None else f" at {r['amplitude']:g} V"
     print(f"{LOOP_TITLES[loop]}  ({r['method']}{reg}{amp})")
     if loop != "jet-pipe":
         print(f"gain margin            {_fmt(r.get('gain_margin_db'), '.2f', 'dB')}"
               f"  at {_fmt(r.get('phase_crossover_hz'), '.2f', 'Hz')}")
-        print(f"phase margin           {_fmt(r.get('phase_margin_deg'), '.2f', 'deg')}"
-              f"  at {_fmt(r.get('gain_crossover_hz'), '.3f', 'Hz')}  (worst crossing)")
+        if r.get("phase_margin_deg") is None and r.get("gain_crossover_hz") is None:
+            print("phase margin           none: no gain crossover in the frequency range")
+        else:
+            print(f"phase margin           {_fmt(r.get('phase_margin_deg'), '.2f', 'deg')}"
+                  f"  at {_fmt(r.get('gain_crossover_hz'), '.3f', 'Hz')}  (worst crossing)")
         if r.get("main_gain_crossover_hz") is not None:
             print(f"main crossover         {_fmt(r.get('main_phase_margin_deg'), '.2f', 'deg')}"
                   f"  at {_fmt(r.get('main_gain_crossover_hz'), '.2f', 'Hz')}  (highest gain crossover)")
@@ -463,8 +489,12 @@ def _print_summary(r, loop, args):
     if r.get("poles_note"):
         print(f"({r['poles_note']})")
     print(f"poles ({len(poles)}):")
+    scale = max([math.hypot(p["re"], p["im"]) for p in poles] + [1.0])
     for p in poles:
         if p["im"] < 0:
+            continue
+        if math.hypot(p["re"], p["im"]) <= 1e-12 * scale:     # an integrator, zero to round-off
+            print(f"  {0.0:13.5g}   {0.0:11.5g}j   integrator (computed {p['re']:.2g})")
             continue
         z = "—" if p["zeta"] is None else f"{p['zeta']:.4g}"
         pair = " ± " if p["im"] > 0 else "   "

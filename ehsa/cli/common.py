@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import math
 import re
 
@@ -92,6 +93,28 @@ def conditions_from(args) -> Conditions:
     return c
 
 
+#: registry parameters that are the operating condition: the commands take them from their condition options
+CONDITION_PARAMETERS = {"T": "--temperature (°C)", "p_s": "--supply-pressure (MPa)",
+                        "p_r": "--return-pressure (MPa)"}
+
+
+def load_params(path, condition_options=CONDITION_PARAMETERS):
+    """The ``--params`` file as a ParameterSet, refusing the operating-condition parameters.
+
+    The analysis commands set temperature and pressures from their condition options, which would silently
+    replace a value in the file: a file that sets ``T``, ``p_s`` or ``p_r`` is refused, naming the option."""
+    from ehsa_sym.parameters import ParameterSet
+    ps = ParameterSet.from_file(path)
+    import json
+    keys = json.loads(Path(path).read_text(encoding="utf-8"))
+    given = [k for k in condition_options if k in keys]
+    if given:
+        k = given[0]
+        raise ValueError(f"parameter file '{path}' sets {k} = {keys[k]!r}, an operating condition of this "
+                         f"command: give it with {condition_options[k]} instead")
+    return ps
+
+
 def params_from(args):
     from ehsa_sym.parameters import ParameterSet
-    return ParameterSet.from_file(args.params) if getattr(args, "params", None) else ParameterSet()
+    return load_params(args.params) if getattr(args, "params", None) else ParameterSet()

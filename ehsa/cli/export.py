@@ -32,6 +32,7 @@ def add_parser(sub):
             q.add_argument("--kind", choices=["me", "cs", "both"], default="both",
                            help="Model Exchange, Co-Simulation (embedded Radau IIA integrator) or both (default)")
             q.add_argument("--out", default="out/ehsa.fmu", metavar="FILE.fmu")
+            q.set_defaults(_out_kind="file")
         else:
             q.add_argument("--out", default="out/ehsa_c", metavar="DIR")
     return p

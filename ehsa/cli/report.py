@@ -21,7 +21,8 @@ import sys
 from pathlib import Path
 
 from .bode import _json_clean, add_frequency_args
-from .common import fluid_name
+from .common import fluid_name, load_params
+ENVELOPE_CONDITIONS = {"T": "--temperatures (°C)", "p_s": "--pressures (MPa)", "p_r": "--return-pressures (MPa)"}
 from .progress import Progress
 from .sweep import float_list, families, run_cases, summarise
 
@@ -58,17 +59,17 @@ def add_parser(sub):
     g = p.add_argument_group("envelope")
     g.add_argument("--fluids", type=_fluid_list, default=None, metavar="NAME,…|all",
                    help="fluids (default all three)")
-    g.add_argument("--temperatures", type=float_list("°C"), default=list(TEMPERATURES_C), metavar="C,C,…",
+    g.add_argument("--temperatures", type=float_list("°C"), default=None, metavar="C,C,…",
                    help="temperatures [°C] (default " + ",".join(f"{t:g}" for t in TEMPERATURES_C) + ")")
-    g.add_argument("--pressures", type=float_list("MPa"), default=list(SUPPLY_MPA), metavar="MPa,…",
+    g.add_argument("--pressures", type=float_list("MPa"), default=None, metavar="MPa,…",
                    help="supply pressures [MPa, absolute] (default 17,20)")
-    g.add_argument("--return-pressures", type=float_list("MPa"), default=list(RETURN_MPA), metavar="MPa,…",
+    g.add_argument("--return-pressures", type=float_list("MPa"), default=None, metavar="MPa,…",
                    help="return pressures [MPa, absolute] (default 0.3,0.7)")
     g.add_argument("--quick", action="store_true",
                    help="only the 8 extreme corners of MIL-PRF-83282 (−40/135 °C, 17/20, 0.3/0.7 MPa) and the nominal")
     g.add_argument("--regimes", type=_regime_list, default=["rest", "sliding", "describing"], metavar="R,R,…",
                    help="rest, sliding, describing (default all)")
-    g.add_argument("--amplitudes", type=float_list("V"), default=list(AMPLITUDES_V), metavar="V,V,…",
+    g.add_argument("--amplitudes", type=float_list("V"), default=None, metavar="V,V,…",
                    help="set amplitudes [V] of the describing regime (default " + ",".join(f"{a:g}" for a in AMPLITUDES_V) + ")")
     g.add_argument("--params", default=None, metavar="FILE", help="JSON file of parameter overrides {name: value} (SI), "
                                                                    "e.g. the design_params.json of `ehsa size`")
@@ -87,7 +88,21 @@ def add_parser(sub):
 
 def _check(args):
     from ehsa_sym.fluid import DEFAULT_FLUID
-    from analysis.margin_envelope import envelope_corners, quick_corners
+    from analysis.margin_envelope import (AMPLITUDES_V, RETURN_MPA, SUPPLY_MPA, TEMPERATURES_C, envelope_corners,
+                                          quick_corners)
+    if args.quick:
+        given = [o for o, v in (("--fluids", args.fluids), ("--temperatures", args.temperatures),
+                                ("--pressures", args.pressures), ("--return-pressures", args.return_pressures))
+                 if v is not None]
+        if given:
+            raise ValueError(f"{given[0]} with --quick: --quick analyses its own 9 corners; drop one of the two")
+    if args.amplitudes is not None and "describing" not in args.regimes:
+        raise ValueError(f"--amplitudes is only meaningful with the describing regime (got --regimes "
+                         f"{','.join(args.regimes)})")
+    args.temperatures = list(TEMPERATURES_C) if args.temperatures is None else args.temperatures
+    args.pressures = list(SUPPLY_MPA) if args.pressures is None else args.pressures
+    args.return_pressures = list(RETURN_MPA) if args.return_pressures is None else args.return_pressures
+    args.amplitudes = list(AMPLITUDES_V) if args.amplitudes is None else args.amplitudes
     for a in list(args.amplitudes) + (list(args.campaign_amplitudes) if args.nonlinear else []):
         if not 0 < a <= 10:
             raise ValueError(f"amplitude {a:g} V is outside the valid range (0, 10] V")
@@ -96,8 +111,7 @@ def _check(args):
     else:
         corners = envelope_corners(args.fluids, args.temperatures, args.pressures, args.return_pressures)
     if args.params:
-        from ehsa_sym.parameters import ParameterSet
-        ParameterSet.from_file(args.params)            # a bad file is reported before any work
+        load_params(args.params, ENVELOPE_CONDITIONS)            # a bad file is reported before any work
     camp = None
     if args.nonlinear:
         fl = DEFAULT_FLUID if args.fluids is None or DEFAULT_FLUID in args.fluids else args.fluids[0]
@@ -183,11 +197,10 @@ def trends_markdown(trends) -> str:
 
 
 def run(args) -> int:
-    from ehsa_sym.parameters import ParameterSet
     from analysis import margin_envelope as me
     from analysis.io import atomic_write_json, atomic_write_text
     corners, camp = _check(args)
-    params = ParameterSet.from_file(args.params) if args.params else None
+    params = load_params(args.params, ENVELOPE_CONDITIONS) if args.params else None
     n_tasks = sum(len(args.amplitudes) if r == "describing" else 1 for r in args.regimes) * len(corners)
     bar = Progress(n_tasks, args)
 
