@@ -677,8 +677,20 @@ def _scaled_integrator(model: EHSAModel, solver: str, n_out: int, rtol: float, a
                                                                        {**opts, **extra}), name="ehsa_" + solver)
 
 
-CHUNK_POINTS = 500                                    # output points per chunk by default
-_CHUNK_LADDER = (500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes of the chunks that make up a remainder
+# Chunks and the largest step (issue 14).  A chunk is one IDAS call: one start at order 1 with a tiny first step and
+# a calc_ic.  The largest step is a separate limit, counted in output intervals like the chunk itself (so that one
+# compiled integrator serves every output spacing): MAX_STEP_POINTS = 500 intervals, 0.05 s at the default 0.1-ms
+# grid, the step limit the 500-point chunks imposed before.  IDAS never asks for more on the three thesis runs
+# (the same steps with 1 s as with 0.05 s), but a rod held by stiction can, and then creeps (see STATE_ATOL_FACTOR).
+CHUNK_POINTS = 10_000                                 # output points per chunk by default (1 s at dt_out = 0.1 ms)
+MAX_STEP_POINTS = 500                                 # largest IDAS step, in output intervals
+FALLBACK_POINTS = 500                                 # a failed longer chunk is re-run in pieces of this size
+_CHUNK_LADDER = (10_000, 2000, 500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes of the chunks that make up a remainder
+
+
+def _max_step_points(n_chunk: int) -> int:
+    """Largest IDAS step of a chunk of ``n_chunk`` output intervals, in output intervals."""
+    return min(int(n_chunk), MAX_STEP_POINTS)
 
 
 def _chunk_sizes(n_total: int, n_chunk: int | None = None) -> list:
@@ -984,15 +996,20 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 stats["idas_messages"].append(f"chunk from t = {k0 * dt:.6g} s: {line.strip()[:200]}")
     xk, zk = x0, z0
     k0 = 0
-    for n_chunk in sizes:
-        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, max(dt * n_chunk, 1e-6))
+    pending = list(sizes)
+    while pending:
+        n_chunk = pending.pop(0)
+        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, _max_step_points(n_chunk) * dt)
         # CasADi holds input column j on the interval (t_{j-1}, t_j] of the output grid: column j carries
         # the input of the interval that *ends* at grid point j (U[:, k] is the input on [t_k, t_{k+1}))
         uc = np.concatenate([U[:, k0:k0 + 1], U[:, k0:k0 + n_chunk]], axis=1)
         pc = np.concatenate([pvec, [k0 * dt]])
         out = None
         t_failed, err_texts = None, []
-        for attempt, (rt, at) in enumerate(((rtol, atol), (rtol * 0.01, atol * 0.01))):
+        # a long chunk that fails is re-run as FALLBACK_POINTS pieces (the last good time is then known to
+        # within one piece, and each piece gets the tighter retry); a piece is retried at 100× tighter tolerances
+        tries = ((rtol, atol),) if n_chunk > FALLBACK_POINTS else ((rtol, atol), (rtol * 0.01, atol * 0.01))
+        for attempt, (rt, at) in enumerate(tries):
             Fi = F if attempt == 0 else _integrator(model, "idas", n_chunk, n_chunk * dt, rt, at, dt)
             try:
                 with _captured_stderr() as cap:
@@ -1022,6 +1039,9 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                     except ValueError:
                         pass
                 stats["retries"] += 1
+        if out is None and n_chunk > FALLBACK_POINTS:
+            pending[:0] = _chunk_sizes(n_chunk, FALLBACK_POINTS)
+            continue
         if out is None:
             last = dict(zip(model.state_names, (xk * model.state_scale).tolist()))
             kind, cause = _classify_failure(err_texts[-1] if err_texts else "")
