@@ -988,7 +988,8 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     X = np.empty((len(x0), n_total + 1))
     Z = np.empty((len(z0), n_total + 1))
     X[:, 0], Z[:, 0] = x0, z0
-    stats = {"nsteps": 0, "nfevals": 0, "njevals": 0, "retries": 0, "idas_messages": []}
+    stats = {"nsteps": 0, "nfevals": 0, "njevals": 0, "retries": 0, "chunks": 0, "last_step_s": None,
+             "idas_messages": []}
 
     def note(text):   # IDAS's own messages (kept off stderr): the first few, for the record
         for line in text.splitlines():
@@ -1025,6 +1026,9 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 stats["nsteps"] += int(st.get("nsteps", 0))
                 stats["nfevals"] += int(st.get("nfevals", 0))
                 stats["njevals"] += int(st.get("nlinsetups", 0))
+                stats["chunks"] += 1
+                # IDAS's current step at the chunk end (time-scaled integrators count in output intervals)
+                stats["last_step_s"] = float(st.get("hcur", float("nan"))) * getattr(Fi, "h", 1.0)
                 note(cap["text"])
                 break
             except RuntimeError as exc:
@@ -1035,7 +1039,8 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 m_t = _AT_T.findall(cap["text"])
                 if m_t:
                     try:
-                        t_failed = k0 * dt + float(m_t[-1])
+                        # IDAS reports its own time: output intervals for the time-scaled integrator
+                        t_failed = k0 * dt + float(m_t[-1]) * getattr(Fi, "h", 1.0)
                     except ValueError:
                         pass
                 stats["retries"] += 1
