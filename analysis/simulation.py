@@ -8,10 +8,12 @@ Façade::
 
 Runs start from a consistent equilibrium (rod at the initial set point,
 chamber pressures at the null balance), found by a Newton rootfinder on the
-full DAE (``equilibrium``).  The horizon is integrated in chunks (500 output
-points each by default) by one integrator whose DAE is time-scaled (the output
-spacing and a time offset are parameters), so a failure reports the time reached
-and the last good state, and partial results are never returned.
+full DAE (``equilibrium``).  The horizon is integrated in chunks (10 000 output
+points each by default: a 1-s run at the default 0.1-ms spacing is one IDAS call)
+by one integrator whose DAE is time-scaled (the output spacing and a time offset
+are parameters); a chunk that fails is re-run in 500-point pieces, so a failure
+reports the time reached (to within one piece) and the last good state, and
+partial results are never returned.
 
 Speed (issue 14): the integrator is built once per model and tolerance and
 reused for every output spacing, chunk and run; it is compiled to machine code
@@ -685,7 +687,7 @@ def _scaled_integrator(model: EHSAModel, solver: str, n_out: int, rtol: float, a
 CHUNK_POINTS = 10_000                                 # output points per chunk by default (1 s at dt_out = 0.1 ms)
 MAX_STEP_POINTS = 500                                 # largest IDAS step, in output intervals
 FALLBACK_POINTS = 500                                 # a failed longer chunk is re-run in pieces of this size
-_CHUNK_LADDER = (10_000, 2000, 500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes of the chunks that make up a remainder
+_CHUNK_LADDER = (10_000, 5000, 2000, 1000, 500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes that make up a remainder
 
 
 def _max_step_points(n_chunk: int) -> int:
@@ -913,12 +915,17 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         reference on the three 1-s thesis scenarios (tests/integration/test_accuracy_reference.py holds
         it to 0.1 µm); tighten them for studies that need more.
     chunk : float or None
-        Length [s] of the pieces the horizon is integrated in (each one IDAS call; a failure reports
-        the last good chunk).  Default: ``CHUNK_POINTS`` = 500 output points (longer chunks save
-        IDAS restarts, ≈ 25 % of the 1-s step at 2500 points, but let the step grow past 0.05 s, where a
-        rod held by stiction creeps by more than the accuracy bound: measured, not adopted).  A remainder is split
-        into a few standard sizes, so a run of any length and spacing reuses the same (compiled,
-        cached) integrators.
+        Length [s] of the pieces the horizon is integrated in (each one IDAS call, each a new start at
+        order 1 with a calc_ic).  Default: ``CHUNK_POINTS`` = 10 000 output points (1 s at the default
+        spacing).  Independently of it, IDAS's largest step is ``MAX_STEP_POINTS`` = 500 output intervals
+        (0.05 s at the default spacing), the limit the former 500-point chunks imposed; the three 1-s
+        thesis runs never reach it.  One long chunk instead of twenty 500-point ones saves 14 % of the
+        steps of the step and 12 % of the trapezoid (≈ 17–20 % of their CPU time) and 2.5 % of the sine,
+        and moves the rod by under 0.03 µm (tests/unit/test_chunks.py).  A chunk that fails is re-run
+        in ``FALLBACK_POINTS`` = 500-point pieces (each retried once at 100× tighter tolerances), so the
+        error reports the last good time to within 500 output intervals.  ``chunk=0.05`` reproduces the
+        former default exactly.  A remainder is split into a few standard sizes, so a run of any length
+        and spacing reuses the same (compiled, cached) integrators.
     initial : (x0, z0) or None
         Scaled initial state; default: the equilibrium at the initial set point.
 

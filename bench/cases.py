@@ -313,18 +313,20 @@ def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> 
     out = {}
     sigs = scenarios()
     for name, sig in sigs.items():
-        # warm-up: builds and caches the integrators (one 50 ms chunk has the same grid as a 1-s run)
-        S.simulate(sig, t_end=0.05)
-        S.simulate(sig, t_end=0.05, dt_out=1e-3)
+        # warm-up: builds and caches the integrators (the 1-s runs: one 10 000-point chunk at 0.1 ms, one
+        # 1000-point chunk at 1 ms, twenty 500-point chunks with chunk=0.05)
+        S.simulate(sig, t_end=1.0)
+        S.simulate(sig, t_end=1.0, dt_out=1e-3)
+        if one_chunk:
+            S.simulate(sig, t_end=0.05)
     cases = {}
     for name, sig in sigs.items():
         # each timed run reads the rod position (signals are computed on demand: reading x costs nothing more)
         cases[f"{name}/default"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0)))
         cases[f"{name}/dt_out_1ms"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0, dt_out=1e-3)))
         cases[f"{name}/all_signals"] = (lambda s=sig: _with_all(S.simulate(s, t_end=1.0)))
-        if one_chunk:
-            cases[f"{name}/dt_out_1ms_one_chunk"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0, dt_out=1e-3,
-                                                                                      chunk=1.0)))
+        if one_chunk:      # the former default: twenty 500-point chunks (chunk=0.05 at the 0.1-ms grid)
+            cases[f"{name}/chunk_500"] = (lambda s=sig: _with_x(S.simulate(s, t_end=1.0, chunk=0.05)))
     ser = interleave(cases, rounds)
     for name, sig in sigs.items():
         d = ser[f"{name}/default"]
@@ -334,12 +336,13 @@ def scenario_runs(rounds=3, with_reference=True, one_chunk=True, trace=True) -> 
         entry = {"signal": repr(sig), "t_end_s": 1.0, "dt_out_s": float(r.t[1] - r.t[0]), "rtol": OURS_RTOL, "atol": OURS_ATOL,
                  "wall": st, "rtf": st["median"] / 1.0,
                  "integrator_steps": r.stats["nsteps"], "residual_evals": r.stats["nfevals"],
-                 "jacobian_evals": r.stats["njevals"], "retries": r.stats["retries"],
+                 "jacobian_evals": r.stats["njevals"], "retries": r.stats["retries"], "chunks": r.stats.get("chunks"),
                  "wall_dt_out_1ms": d1.stats(), "rtf_dt_out_1ms": d1.stats()["median"],
                  "wall_all_signals": ser[f"{name}/all_signals"].stats(),
                  "timed_run": "simulate(sig, t_end=1.0) then res['x'] (all_signals: every named signal evaluated)"}
         if one_chunk:
-            entry["wall_dt_out_1ms_one_chunk"] = ser[f"{name}/dt_out_1ms_one_chunk"].stats()
+            entry["wall_chunk_500"] = ser[f"{name}/chunk_500"].stats()
+            entry["integrator_steps_chunk_500"] = ser[f"{name}/chunk_500"].last.stats["nsteps"]
         if trace:
             _, entry["python_heap_peak_mib"] = traced_peak(lambda: S.simulate(sig, t_end=1.0))
         with instrument_simulate() as acc:

@@ -131,7 +131,8 @@ def readme_section(res) -> str:
             lines.append(f"{label}: " + "; ".join(met) + ".")
             lines.append("")
     lines.append("How: `simulate()` runs one time-scaled IDAS integrator per model and tolerance (the output "
-                 "spacing is a parameter, chunks are 500 output points), compiled by CasADi's `jit` with the "
+                 "spacing is a parameter; a 1-s run at the 0.1-ms grid is one IDAS call of 10 000 output points, "
+                 "the largest step held at 500 output intervals), compiled by CasADi's `jit` with the "
                  "system C compiler and cached on disk (`~/.cache/ehsa/compiled`, keyed by the serialised DAE, "
                  "the integrator options, the CasADi version and the compiler flags; `EHSA_CACHE_DIR` moves it, "
                  "`EHSA_COMPILE=0` or no C compiler gives the interpreted path, with the same results; the first run of "
@@ -265,8 +266,8 @@ def _misses(res) -> list:
             line = (f"- **{name}: real-time factor {v['rtf']:.2g} (CPU {cpu:.2g}) against ≤ {t['per_scenario'][name]['threshold']:g}, "
                     f"{ratio:.1f}× over.** {v['integrator_steps']} IDAS steps in the 1-s run, "
                     f"{cpu / max(v['integrator_steps'], 1) * 1e6:.1f} µs of CPU a step, everything included (compiled "
-                    f"residual and Jacobian, IDAS's BDF bookkeeping and sparse LU, 20 chunk restarts, the "
-                    f"equilibrium)")
+                    f"residual and Jacobian, IDAS's BDF bookkeeping and sparse LU, "
+                    f"{v.get('chunks', '?')} IDAS start(s), the equilibrium)")
             if b:
                 line += (f"; of the instrumented run's {_s(b['total_s'])}, IDAS takes {_s(b['integrator_s'])} "
                          f"({100 * b['integrator_s'] / b['total_s']:.0f} %), the equilibrium {_s(b['equilibrium_s'])}")
@@ -283,7 +284,10 @@ def _misses(res) -> list:
                        f"(see the work–precision table), a wider contact smoothing changes the answer (w_cage ×100: "
                        f"14 µm, not allowed), and neither the per-state tolerances nor the BDF order help (measured: "
                        f"no single state's atol ×100 changes the steps by more than 7 %; max_order 2 or 3 takes more "
-                       f"steps). What would: damping in the collar–seat contact (a model change, "
+                       f"steps), nor the other IDAS options (issue 14, 1-s sine, CPU medians of 5: max_order 4 +24 % "
+                       f"steps, 1.08× the time; nonlin_conv_coeff 0.2 / 0.5 −2 % / +2 % steps, 1.02× / 1.16×; "
+                       f"suppress_algebraic +27 % steps, 1.67×; the sparse LU instead of QR, calc_ic off: ±2 %), nor "
+                       f"one IDAS start instead of twenty (−2.5 % steps). What would: damping in the collar–seat contact (a model change, "
                        f"ehsa_sym/actuator.py, not done here), or accepting a looser rod bound for this scenario.")
         sd = c.get("step_density", {})
         if sd.get("fraction_on_stop") is not None:
@@ -301,7 +305,7 @@ def _misses(res) -> list:
                    "side, ≈ 50 µs an exact Jacobian), LSODA needs few evaluations: it switches to non-stiff Adams "
                    "steps in the smooth stretches and reaches ours's error at its loosest tolerance; BDF and "
                    "Radau are 3–30× slower than LSODA. Ours pays the equilibrium (scipy is handed it) and one "
-                   "IDAS restart per 500-point chunk; the work–precision table shows the gap per tolerance. The "
+                   "IDAS start per window; the work–precision table shows the gap per tolerance. The "
                    "issue's ≈ 8× / 21× (integrator alone, old tolerances, unbuffered RHS) is of the same order.")
     t = tg.get("cli_cold")
     if t and not t["met"]:
@@ -401,8 +405,8 @@ def where_time_goes(res) -> list:
                       f"{_s(v['ours_core']['wall']['median'])}")
     if ov:
         out.append("**simulate() against the bare integrator (0.1 ms output):** " + "; ".join(ov) + ". The "
-                   "difference is the equilibrium, the chunking (500 output points a chunk, one IDAS restart each) "
-                   "and reading the rod position; signals are computed only on demand.")
+                   "difference is the equilibrium, the chunking (10 000 output points a chunk: one IDAS start for "
+                   "these windows) and reading the rod position; signals are computed only on demand.")
     for name, v in mt.items():
         b = v.get("scipy_bdf", {}) if isinstance(v, dict) else {}
         if "n_rhs" in b and "wall" in b:
@@ -752,9 +756,12 @@ def model_findings(res) -> list:
                    "interval that ends at t_k (shift U one column right).")
     chunk = []
     for name, v in sc.items():
-        if "wall_dt_out_1ms_one_chunk" in v:
-            a, b1 = v["wall_dt_out_1ms"]["median"], v["wall_dt_out_1ms_one_chunk"]["median"]
-            chunk.append(f"{name} {_s(a)} in 50 ms chunks vs {_s(b1)} in one")
+        if "wall_chunk_500" in v:
+            a, b1 = v["wall"], v["wall_chunk_500"]
+            chunk.append(f"{name} {_s(a['median'])} (CPU {_s(a.get('cpu_median') or a['median'])}, "
+                         f"{v['integrator_steps']} steps) in one chunk vs {_s(b1['median'])} (CPU "
+                         f"{_s(b1.get('cpu_median') or b1['median'])}, {v.get('integrator_steps_chunk_500')} steps) "
+                         f"in twenty")
     se = c.get("signal_evaluation", {})
     bt = c.get("build", {}).get("times", {})
     if se.get("one_map_50001"):
@@ -768,7 +775,8 @@ def model_findings(res) -> list:
                    f"{_rng(b2)}, RSS peak rise {_mib(b2.get('rss_peak_mib'))}.")
     out.append("- Not an issue here: no Python callback runs inside the integration (the set point is symbolic, "
                "inputs are piecewise per output interval); the state scaling to O(1) makes one scalar atol "
-               "sensible for every state; the chunking of simulate() into 50 ms pieces (one IDAS "
-               "re-initialisation with calc_ic per chunk) costs little"
-               + (f" (1 ms output grid: {'; '.join(chunk)})" if chunk else "") + ".")
+               "sensible for every state; simulate() integrates a 1-s run at the 0.1-ms grid in one chunk of "
+               "10 000 output points (one IDAS start, one calc_ic) with the largest step held at 500 output "
+               "intervals (0.05 s), instead of the former twenty 500-point chunks (each a new start at order 1)"
+               + (f" (simulate() defaults against chunk=0.05: {'; '.join(chunk)})" if chunk else "") + ".")
     return out

@@ -44,7 +44,8 @@ def test_the_largest_step_is_capped_inside_a_long_chunk():
 
 def test_chunk_sizes_cover_the_run_with_few_sizes():
     assert S._chunk_sizes(10_000) == [10_000]
-    assert S._chunk_sizes(25_000) == [10_000, 10_000, 2000, 2000, 500, 500]
+    assert S._chunk_sizes(25_000) == [10_000, 10_000, 5000]
+    assert S._chunk_sizes(3500) == [2000, 1000, 500]
     assert S._chunk_sizes(10_000, 500) == [500] * 20
     assert S._chunk_sizes(1234, 500) == [500, 500, 200, 20, 10, 2, 2]
     for n in (1, 7, 999, 10_001, 123_457):
