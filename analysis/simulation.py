@@ -625,18 +625,24 @@ class _GridIntegrator:
         self._last_stats = None
         return self.F(x0=x0, z0=z0, p=np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), u=u)
 
-    def run(self, x0, z0, p, u):
+    def run(self, x0, z0, p, u, x_rows=None, z_rows=None):
         """States on the chunk's grid, (X, Z) as numpy arrays (n_x × n_out+1, n_z × n_out+1).
 
         Through CasADi's buffer interface: IDAS reads the inputs from and writes the outputs into numpy
-        memory directly (no DM round trip; ≈ 0.6 ms a chunk saved on the 1-s step).  A failure raises
-        the same RuntimeError as a plain call.
+        memory directly (no DM round trip; ≈ 0.6 ms a chunk saved on the 1-s step).  ``x_rows``,
+        ``z_rows``: C-contiguous (n_out+1) × n arrays to write into (one row per output point, IDAS's own
+        layout; e.g. a row slice of the run's state array), returned transposed (views).  A failure
+        raises the same RuntimeError as a plain call.
         """
         u = np.asarray(u, dtype=float)
         args = [np.ascontiguousarray(x0, dtype=float).ravel(), np.ascontiguousarray(z0, dtype=float).ravel(),
                 np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), np.ascontiguousarray(u.T)]
-        xf = np.empty((u.shape[1], args[0].size))
-        zf = np.empty((u.shape[1], args[1].size))
+        xf = np.empty((u.shape[1], args[0].size)) if x_rows is None else x_rows
+        zf = np.empty((u.shape[1], args[1].size)) if z_rows is None else z_rows
+        for a, n in ((xf, args[0].size), (zf, args[1].size)):
+            if a.shape != (u.shape[1], n) or a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"output rows of shape {a.shape} ({a.dtype}); need a C-contiguous float64 "
+                                 f"array of shape {(u.shape[1], n)}")
         buf, evaluate = self.F.buffer()
         for i, a in enumerate(args):
             buf.set_arg(i, memoryview(a))
@@ -992,9 +998,10 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     else:
         x0, z0 = (np.asarray(a, dtype=float) for a in initial)
 
-    X = np.empty((len(x0), n_total + 1))
-    Z = np.empty((len(z0), n_total + 1))
-    X[:, 0], Z[:, 0] = x0, z0
+    # one row per output point (IDAS's own output layout: each chunk writes its rows in place, no copy)
+    XT = np.empty((n_total + 1, len(x0)))
+    ZT = np.empty((n_total + 1, len(z0)))
+    XT[0], ZT[0] = x0, z0
     stats = {"nsteps": 0, "nfevals": 0, "njevals": 0, "retries": 0, "chunks": 0, "last_step_s": None,
              "idas_messages": []}
 
@@ -1002,7 +1009,7 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         for line in text.splitlines():
             if line.strip() and len(stats["idas_messages"]) < 10:
                 stats["idas_messages"].append(f"chunk from t = {k0 * dt:.6g} s: {line.strip()[:200]}")
-    xk, zk = x0, z0
+    xk, zk = np.array(x0, dtype=float), np.array(z0, dtype=float)     # the chunk's start (copies)
     k0 = 0
     pending = list(sizes)
     while pending:
@@ -1020,14 +1027,18 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         for attempt, (rt, at) in enumerate(tries):
             Fi = F if attempt == 0 else _integrator(model, "idas", n_chunk, n_chunk * dt, rt, at, dt)
             try:
+                rows = slice(k0, k0 + n_chunk + 1)
                 with _captured_stderr() as cap:
-                    if hasattr(Fi, "run"):
-                        xf, zf = Fi.run(xk, zk, pc, uc)      # straight into numpy memory
+                    if hasattr(Fi, "run"):                   # straight into the run's rows
+                        Fi.run(xk, zk, pc, uc, XT[rows], ZT[rows])
                     else:                                      # any CasADi integrator (tests swap it in)
                         out = Fi(x0=xk, z0=zk, p=pc, u=uc)
-                        xf, zf = out["xf"].full(), out["zf"].full()
+                        XT[rows], ZT[rows] = out["xf"].full().T, out["zf"].full().T
                 out = True
-                if not np.all(np.isfinite(xf)):
+                # the chunk's first row is its start: the previous chunk's end (IDAS wrote its own start there,
+                # z after calc_ic)
+                XT[k0], ZT[k0] = xk, zk
+                if not (np.isfinite(XT[rows]).all() and np.isfinite(ZT[rows]).all()):
                     raise RuntimeError("non-finite state")
                 st = Fi.stats()
                 stats["nsteps"] += int(st.get("nsteps", 0))
@@ -1064,16 +1075,11 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 f"Likely cause: {cause}. Last good state (t = {k0 * dt:.6g} s): "
                 + ", ".join(f"{k}={v:.4g}" for k, v in last.items()) + ".",
                 t_reached=k0 * dt, last_state=last, t_failed=t_failed, cause=kind)
-        X[:, k0 + 1:k0 + n_chunk + 1] = xf[:, 1:]
-        Z[:, k0 + 1:k0 + n_chunk + 1] = zf[:, 1:]
-        xk, zk = X[:, k0 + n_chunk], Z[:, k0 + n_chunk]
+        xk, zk = XT[k0 + n_chunk].copy(), ZT[k0 + n_chunk].copy()
         k0 += n_chunk
 
-    n = n_total + 1
-    X, Z, U = X[:, :n], Z[:, :n], U[:, :n]
-    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
-        raise SimulationError(f"{scenario or 'simulation'}: the integrated state became non-finite",
-                              cause="non-finite")
+    # every row was checked finite with its chunk; the run's states as (n_x × n_out+1) views
+    X, Z = XT.T, ZT.T
     signals = _LazySignals(model, t, X, Z, U, pvec, scenario)
     return SimulationResult(t=t, signals=signals, states=X * model.state_scale[:, None],
                             alg=Z * model.alg_scale[:, None], model_options=model.options, params=params,

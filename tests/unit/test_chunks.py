@@ -59,12 +59,12 @@ class _FailsAt:
     def __init__(self, F, t_chunk, t_bad, calls):
         self.F, self.t_chunk, self.t_bad, self.calls = F, t_chunk, t_bad, calls
 
-    def run(self, x0, z0, p, u):
+    def run(self, x0, z0, p, u, *rows):
         t_off = float(np.asarray(p).ravel()[-1])
         self.calls.append((round(t_off, 9), round(self.t_chunk, 9)))
         if t_off <= self.t_bad < t_off + self.t_chunk:
             raise RuntimeError('IDASolve returned "IDA_CONV_FAIL". Consult IDAS documentation.')
-        return self.F.run(x0, z0, p, u)
+        return self.F.run(x0, z0, p, u, *rows)
 
     def stats(self):
         return self.F.stats()
