@@ -686,19 +686,29 @@ def _scaled_integrator(model: EHSAModel, solver: str, n_out: int, rtol: float, a
 
 
 # Chunks and the largest step (issue 14).  A chunk is one IDAS call: one start at order 1 with a tiny first step and
-# a calc_ic.  The largest step is a separate limit, counted in output intervals like the chunk itself (so that one
-# compiled integrator serves every output spacing): MAX_STEP_POINTS = 500 intervals, 0.05 s at the default 0.1-ms
-# grid, the step limit the 500-point chunks imposed before.  IDAS never asks for more on the three thesis runs
-# (the same steps with 1 s as with 0.05 s), but a rod held by stiction can, and then creeps (see STATE_ATOL_FACTOR).
+# a calc_ic.  The largest step is a separate limit, MAX_STEP [s], expressed in output intervals rounded down to a
+# 1-2-5 ladder (so that a few compiled integrators serve every output spacing).  It is what keeps a rod held by
+# stiction where it is: SCAS-off recentring on opposed springs (1 s, the hold from ≈ 0.5 s; reference drift over
+# t > 0.6 s 0.550 µm) drifts 0.547 / 0.551 / 0.86 / 0.75 / 1.26 µm with a largest step of 1 / 2 / 3 / 5 / ≥ 10 ms
+# (1-ms grid, one chunk; the former 500-point chunks hid it by restarting IDAS every 0.5 s), while the three thesis
+# runs take 2381 / 3562 / 113 794 steps at 2 ms against 2097 / 3349 / 113 794 without a limit (measured for
+# issue 14).
 CHUNK_POINTS = 10_000                                 # output points per chunk by default (1 s at dt_out = 0.1 ms)
-MAX_STEP_POINTS = 500                                 # largest IDAS step, in output intervals
+MAX_STEP = 2e-3                                       # s: largest IDAS step (≥ 0.4·MAX_STEP after the rounding)
 FALLBACK_POINTS = 500                                 # a failed longer chunk is re-run in pieces of this size
 _CHUNK_LADDER = (10_000, 5000, 2000, 1000, 500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes that make up a remainder
 
 
-def _max_step_points(n_chunk: int) -> int:
-    """Largest IDAS step of a chunk of ``n_chunk`` output intervals, in output intervals."""
-    return min(int(n_chunk), MAX_STEP_POINTS)
+def _max_step_points(n_chunk: int, dt: float) -> float:
+    """Largest IDAS step of a chunk of ``n_chunk`` output intervals of ``dt`` [s], in output intervals.
+
+    ``MAX_STEP / dt`` rounded down to 1, 2 or 5 times a power of ten (between 0.4·MAX_STEP and MAX_STEP in
+    seconds), at most the chunk itself.
+    """
+    limit = MAX_STEP / float(dt)
+    decade = 10.0 ** math.floor(math.log10(limit))
+    q = next(m * decade for m in (5, 2, 1, 0.5) if m * decade <= limit * (1 + 1e-9))
+    return float(min(float(n_chunk), float(f"{q:.6g}")))
 
 
 def _chunk_sizes(n_total: int, n_chunk: int | None = None) -> list:
@@ -923,15 +933,18 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     chunk : float or None
         Length [s] of the pieces the horizon is integrated in (each one IDAS call, each a new start at
         order 1 with a calc_ic).  Default: ``CHUNK_POINTS`` = 10 000 output points (1 s at the default
-        spacing).  Independently of it, IDAS's largest step is ``MAX_STEP_POINTS`` = 500 output intervals
-        (0.05 s at the default spacing), the limit the former 500-point chunks imposed; the three 1-s
-        thesis runs never reach it.  One long chunk instead of twenty 500-point ones saves 14 % of the
-        steps of the step and 12 % of the trapezoid (≈ 17–20 % of their CPU time) and 2.5 % of the sine,
-        and moves the rod by under 0.03 µm (tests/unit/test_chunks.py).  A chunk that fails is re-run
-        in ``FALLBACK_POINTS`` = 500-point pieces (each retried once at 100× tighter tolerances), so the
-        error reports the last good time to within 500 output intervals.  ``chunk=0.05`` reproduces the
-        former default exactly.  A remainder is split into a few standard sizes, so a run of any length
-        and spacing reuses the same (compiled, cached) integrators.
+        spacing).  Independently of it, IDAS's largest step is ``MAX_STEP`` = 2 ms (rounded down to 1, 2 or
+        5 times a power of ten output intervals: exactly 2 ms at 0.1 ms or 1 ms spacing): without it, a
+        rod held by stiction drifts by up to twice the reference drift once the steps grow (the former
+        500-point chunks hid that by restarting IDAS).  One long chunk instead of twenty 500-point ones
+        saves 2.5 % of the sine's steps and, with the 2-ms limit, 3 % of the step's and 6 % of the
+        trapezoid's, and 60 % of their Jacobian updates (≈ 19 % of their CPU time with the other changes
+        of issue 14: no per-chunk set-up, no copies; 3 % of the sine's), and moves the rod by under 0.03 µm
+        (tests/unit/test_chunks.py).  A chunk that fails is
+        re-run in ``FALLBACK_POINTS`` = 500-point pieces (each retried once at 100× tighter tolerances), so
+        the error reports the last good time to within 500 output intervals.  A remainder is split into a
+        few standard sizes, so a run of any length and spacing reuses the same (compiled, cached)
+        integrators.
     initial : (x0, z0) or None
         Scaled initial state; default: the equilibrium at the initial set point.
 
@@ -1014,7 +1027,7 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     pending = list(sizes)
     while pending:
         n_chunk = pending.pop(0)
-        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, _max_step_points(n_chunk) * dt)
+        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, _max_step_points(n_chunk, dt) * dt)
         # CasADi holds input column j on the interval (t_{j-1}, t_j] of the output grid: column j carries
         # the input of the interval that *ends* at grid point j (U[:, k] is the input on [t_k, t_{k+1}))
         uc = np.concatenate([U[:, k0:k0 + 1], U[:, k0:k0 + n_chunk]], axis=1)

@@ -132,7 +132,7 @@ def readme_section(res) -> str:
             lines.append("")
     lines.append("How: `simulate()` runs one time-scaled IDAS integrator per model and tolerance (the output "
                  "spacing is a parameter; a 1-s run at the 0.1-ms grid is one IDAS call of 10 000 output points, "
-                 "the largest step held at 500 output intervals), compiled by CasADi's `jit` with the "
+                 "the largest IDAS step held at 2 ms), compiled by CasADi's `jit` with the "
                  "system C compiler and cached on disk (`~/.cache/ehsa/compiled`, keyed by the serialised DAE, "
                  "the integrator options, the CasADi version and the compiler flags; `EHSA_CACHE_DIR` moves it, "
                  "`EHSA_COMPILE=0` or no C compiler gives the interpreted path, with the same results; the first run of "
@@ -776,7 +776,9 @@ def model_findings(res) -> list:
     out.append("- Not an issue here: no Python callback runs inside the integration (the set point is symbolic, "
                "inputs are piecewise per output interval); the state scaling to O(1) makes one scalar atol "
                "sensible for every state; simulate() integrates a 1-s run at the 0.1-ms grid in one chunk of "
-               "10 000 output points (one IDAS start, one calc_ic) with the largest step held at 500 output "
-               "intervals (0.05 s), instead of the former twenty 500-point chunks (each a new start at order 1)"
-               + (f" (simulate() defaults against chunk=0.05: {'; '.join(chunk)})" if chunk else "") + ".")
+               "10 000 output points (one IDAS start, one calc_ic) with the largest step held at 2 ms (a rod "
+               "held by stiction drifts wrongly with longer steps), instead of the former twenty 500-point chunks "
+               "(each a new start at order 1)"
+               + (f" (simulate() defaults against twenty chunks, chunk=0.05, the same 2-ms limit: {'; '.join(chunk)})"
+                  if chunk else "") + ".")
     return out

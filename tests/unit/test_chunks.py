@@ -1,9 +1,8 @@
 """Chunking of simulate() (issue 14): long chunks, the largest step, and what a failure reports.
 
 ``simulate`` integrates a 1-s run at the default 0.1-ms grid in one IDAS call (``CHUNK_POINTS`` = 10 000
-output points) with the largest step held at ``MAX_STEP_POINTS`` = 500 output intervals (0.05 s), the limit
-the former 500-point chunks imposed.  ``chunk=0.05`` reproduces the former chunking exactly, so the two
-can be compared run against run.
+output points) with the largest step held at ``MAX_STEP`` = 2 ms (20 output intervals); ``chunk=0.05``
+integrates the same run in the former twenty 500-point chunks, so the two can be compared run against run.
 """
 
 import numpy as np
@@ -32,14 +31,43 @@ def test_one_long_chunk_gives_the_rod_trajectory_of_500_point_chunks(name):
 
 
 def test_the_largest_step_is_capped_inside_a_long_chunk():
-    """At rest (Step(0) from the equilibrium) nothing limits IDAS's step but the cap: it ends the second
-    on a step of exactly MAX_STEP_POINTS output intervals, 500 × 0.1 ms = 0.05 s, in one start."""
-    r = S.simulate(Step(0.0), t_end=1.0)
+    """At rest (Step(0) from the equilibrium) nothing limits IDAS's step but the cap, MAX_STEP = 2 ms (20
+    output intervals of 0.1 ms; 2 of 1 ms): a second takes at least 1 s / 2 ms = 500 steps (without the cap
+    IDAS needs ≈ 25), and one start adds only a few."""
+    for dt in (1e-4, 1e-3):
+        r = S.simulate(Step(0.0), t_end=1.0, dt_out=dt)
+        assert r.stats["chunks"] == 1
+        assert 500 <= r.stats["nsteps"] < 540
+        assert r.stats["last_step_s"] <= 2e-3 * (1 + 1e-9)
+
+
+def test_a_rod_held_by_stiction_stays_where_the_reference_holds_it():
+    """SCAS OFF with opposed springs: the rod stops in the friction band at ≈ 0.5 s and the LuGre bristles
+    let it drift by 0.55 µm over the last 0.4 s (rtol 1e-10 reference).  With one long chunk that drift is
+    only right if the step stays small (measured: 2 ms 0.551 µm, ≥ 10 ms 1.26 µm, held position off by
+    0.52 µm): the hold is within 0.1 µm of the reference and the drift within 0.05 µm."""
+    from analysis.signals import Table
+    from analysis.simulation import ScasSchedule
+    kw = dict(t_end=1.0, scas=ScasSchedule(((0.0, False),)), dt_out=1e-3, model_options={"springs": "opposed"})
+    ref = S.simulate(Table((0.0,), (1.5e-3,)), rtol=1e-10, atol=1e-10, **kw)
+    r = S.simulate(Table((0.0,), (1.5e-3,)), **kw)
     assert r.stats["chunks"] == 1
-    assert r.stats["last_step_s"] == pytest.approx(S.MAX_STEP_POINTS * 1e-4, rel=1e-9)
-    assert S.MAX_STEP_POINTS * 1e-4 == pytest.approx(0.05)
-    # a second at rest in 0.05-s steps needs at least 20 of them, and one start adds only a few
-    assert 20 <= r.stats["nsteps"] < 60
+    hold = r.t > 0.6
+    assert 3e-7 < np.ptp(ref["x"][hold]) < 1e-6                        # the drift is real, and small
+    assert np.max(np.abs(r["x"][hold] - ref["x"][hold])) < BOUND_M
+    assert abs(np.ptp(r["x"][hold]) - np.ptp(ref["x"][hold])) < 5e-8
+    assert np.ptp(ref["x"]) > 4e-4                      # the rod moved (1.5 mm → ≈ 1 mm, where stiction holds it)
+
+
+def test_the_largest_step_in_output_intervals_follows_a_1_2_5_ladder():
+    assert S._max_step_points(10_000, 1e-4) == 20.0 and S._max_step_points(1000, 1e-3) == 2.0
+    assert S._max_step_points(10_000, 2e-5) == 100.0
+    assert S._max_step_points(10_000, 3.3e-4) == 5.0            # 1.65 ms: rounded down, never above 2 ms
+    assert S._max_step_points(10_000, 1e-2) == 0.2
+    assert S._max_step_points(7, 1e-5) == 7.0                   # at most the chunk
+    for dt in np.geomspace(1e-6, 0.5, 37):
+        h = S._max_step_points(10**9, dt) * dt
+        assert 0.4 * S.MAX_STEP * (1 - 1e-9) <= h <= S.MAX_STEP * (1 + 1e-9)
 
 
 def test_chunk_sizes_cover_the_run_with_few_sizes():
@@ -50,7 +78,6 @@ def test_chunk_sizes_cover_the_run_with_few_sizes():
     assert S._chunk_sizes(1234, 500) == [500, 500, 200, 20, 10, 2, 2]
     for n in (1, 7, 999, 10_001, 123_457):
         assert sum(S._chunk_sizes(n)) == n
-    assert S._max_step_points(10_000) == 500 and S._max_step_points(200) == 200
 
 
 class _FailsAt:
