@@ -21,8 +21,8 @@ import numpy as np
 from analysis import simulation as S, compiled as C
 from analysis.signals import Step
 r = S.simulate(Step(1.5e-3), t_end=0.03, dt_out=1e-4, chunk=0.01)
-m = S.get_model(drive="closed", fluid=S.Conditions().fluid)      # the model simulate() used
-F = S._integrator(m, "idas", 100, 0.01, S.DEFAULT_RTOL, S.DEFAULT_ATOL, 0.01)
+m = S.get_model(drive="closed", fluid=S.Conditions().fluid)      # the model and integrator simulate() used
+F = S._integrator(m, "idas", 100, 0.01, S.DEFAULT_RTOL, S.DEFAULT_ATOL, S._max_step_points(100, 1e-4) * 1e-4)
 np.save(sys.argv[1], np.vstack([r.t, r["x"], r["p1"], r["v_err"]]))
 print(json.dumps({"how": F.how, "stats": C.stats(), "nsteps": r.stats["nsteps"]}))
 """
