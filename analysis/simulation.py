@@ -8,10 +8,12 @@ Façade::
 
 Runs start from a consistent equilibrium (rod at the initial set point,
 chamber pressures at the null balance), found by a Newton rootfinder on the
-full DAE (``equilibrium``).  The horizon is integrated in chunks (500 output
-points each by default) by one integrator whose DAE is time-scaled (the output
-spacing and a time offset are parameters), so a failure reports the time reached
-and the last good state, and partial results are never returned.
+full DAE (``equilibrium``).  The horizon is integrated in chunks (10 000 output
+points each by default: a 1-s run at the default 0.1-ms spacing is one IDAS call)
+by one integrator whose DAE is time-scaled (the output spacing and a time offset
+are parameters); a chunk that fails is re-run in 500-point pieces, so a failure
+reports the time reached (to within one piece) and the last good state, and
+partial results are never returned.
 
 Speed (issue 14): the integrator is built once per model and tolerance and
 reused for every output spacing, chunk and run; it is compiled to machine code
@@ -623,18 +625,24 @@ class _GridIntegrator:
         self._last_stats = None
         return self.F(x0=x0, z0=z0, p=np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), u=u)
 
-    def run(self, x0, z0, p, u):
+    def run(self, x0, z0, p, u, x_rows=None, z_rows=None):
         """States on the chunk's grid, (X, Z) as numpy arrays (n_x × n_out+1, n_z × n_out+1).
 
         Through CasADi's buffer interface: IDAS reads the inputs from and writes the outputs into numpy
-        memory directly (no DM round trip; ≈ 0.6 ms a chunk saved on the 1-s step).  A failure raises
-        the same RuntimeError as a plain call.
+        memory directly (no DM round trip; ≈ 0.6 ms a chunk saved on the 1-s step).  ``x_rows``,
+        ``z_rows``: C-contiguous (n_out+1) × n arrays to write into (one row per output point, IDAS's own
+        layout; e.g. a row slice of the run's state array), returned transposed (views).  A failure
+        raises the same RuntimeError as a plain call.
         """
         u = np.asarray(u, dtype=float)
         args = [np.ascontiguousarray(x0, dtype=float).ravel(), np.ascontiguousarray(z0, dtype=float).ravel(),
                 np.concatenate([np.asarray(p, dtype=float).ravel(), [self.h]]), np.ascontiguousarray(u.T)]
-        xf = np.empty((u.shape[1], args[0].size))
-        zf = np.empty((u.shape[1], args[1].size))
+        xf = np.empty((u.shape[1], args[0].size)) if x_rows is None else x_rows
+        zf = np.empty((u.shape[1], args[1].size)) if z_rows is None else z_rows
+        for a, n in ((xf, args[0].size), (zf, args[1].size)):
+            if a.shape != (u.shape[1], n) or a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"output rows of shape {a.shape} ({a.dtype}); need a C-contiguous float64 "
+                                 f"array of shape {(u.shape[1], n)}")
         buf, evaluate = self.F.buffer()
         for i, a in enumerate(args):
             buf.set_arg(i, memoryview(a))
@@ -677,8 +685,30 @@ def _scaled_integrator(model: EHSAModel, solver: str, n_out: int, rtol: float, a
                                                                        {**opts, **extra}), name="ehsa_" + solver)
 
 
-CHUNK_POINTS = 500                                    # output points per chunk by default
-_CHUNK_LADDER = (500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes of the chunks that make up a remainder
+# Chunks and the largest step (issue 14).  A chunk is one IDAS call: one start at order 1 with a tiny first step and
+# a calc_ic.  The largest step is a separate limit, MAX_STEP [s], expressed in output intervals rounded down to a
+# 1-2-5 ladder (so that a few compiled integrators serve every output spacing).  It is what keeps a rod held by
+# stiction where it is: SCAS-off recentring on opposed springs (1 s, the hold from ≈ 0.5 s; reference drift over
+# t > 0.6 s 0.550 µm) drifts 0.547 / 0.551 / 0.86 / 0.75 / 1.26 µm with a largest step of 1 / 2 / 3 / 5 / ≥ 10 ms
+# (1-ms grid, one chunk; the former 500-point chunks hid it by restarting IDAS every 0.5 s), while the three thesis
+# runs take 2381 / 3562 / 113 794 steps at 2 ms against 2097 / 3349 / 113 794 without a limit (measured for
+# issue 14).
+CHUNK_POINTS = 10_000                                 # output points per chunk by default (1 s at dt_out = 0.1 ms)
+MAX_STEP = 2e-3                                       # s: largest IDAS step (≥ 0.4·MAX_STEP after the rounding)
+FALLBACK_POINTS = 500                                 # a failed longer chunk is re-run in pieces of this size
+_CHUNK_LADDER = (10_000, 5000, 2000, 1000, 500, 200, 100, 50, 20, 10, 5, 2, 1)  # sizes that make up a remainder
+
+
+def _max_step_points(n_chunk: int, dt: float) -> float:
+    """Largest IDAS step of a chunk of ``n_chunk`` output intervals of ``dt`` [s], in output intervals.
+
+    ``MAX_STEP / dt`` rounded down to 1, 2 or 5 times a power of ten (between 0.4·MAX_STEP and MAX_STEP in
+    seconds), at most the chunk itself.
+    """
+    limit = MAX_STEP / float(dt)
+    decade = 10.0 ** math.floor(math.log10(limit))
+    q = next(m * decade for m in (5, 2, 1, 0.5) if m * decade <= limit * (1 + 1e-9))
+    return float(min(float(n_chunk), float(f"{q:.6g}")))
 
 
 def _chunk_sizes(n_total: int, n_chunk: int | None = None) -> list:
@@ -901,12 +931,20 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         reference on the three 1-s thesis scenarios (tests/integration/test_accuracy_reference.py holds
         it to 0.1 µm); tighten them for studies that need more.
     chunk : float or None
-        Length [s] of the pieces the horizon is integrated in (each one IDAS call; a failure reports
-        the last good chunk).  Default: ``CHUNK_POINTS`` = 500 output points (longer chunks save
-        IDAS restarts, ≈ 25 % of the 1-s step at 2500 points, but let the step grow past 0.05 s, where a
-        rod held by stiction creeps by more than the accuracy bound: measured, not adopted).  A remainder is split
-        into a few standard sizes, so a run of any length and spacing reuses the same (compiled,
-        cached) integrators.
+        Length [s] of the pieces the horizon is integrated in (each one IDAS call, each a new start at
+        order 1 with a calc_ic).  Default: ``CHUNK_POINTS`` = 10 000 output points (1 s at the default
+        spacing).  Independently of it, IDAS's largest step is ``MAX_STEP`` = 2 ms (rounded down to 1, 2 or
+        5 times a power of ten output intervals: exactly 2 ms at 0.1 ms or 1 ms spacing): without it, a
+        rod held by stiction drifts by up to twice the reference drift once the steps grow (the former
+        500-point chunks hid that by restarting IDAS).  One long chunk instead of twenty 500-point ones
+        saves 2.5 % of the sine's steps and, with the 2-ms limit, 3 % of the step's and 6 % of the
+        trapezoid's, and 60 % of their Jacobian updates (≈ 19 % of their CPU time with the other changes
+        of issue 14: no per-chunk set-up, no copies; 3 % of the sine's), and moves the rod by under 0.03 µm
+        (tests/unit/test_chunks.py).  A chunk that fails is
+        re-run in ``FALLBACK_POINTS`` = 500-point pieces (each retried once at 100× tighter tolerances), so
+        the error reports the last good time to within 500 output intervals.  A remainder is split into a
+        few standard sizes, so a run of any length and spacing reuses the same (compiled, cached)
+        integrators.
     initial : (x0, z0) or None
         Scaled initial state; default: the equilibrium at the initial set point.
 
@@ -973,41 +1011,55 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     else:
         x0, z0 = (np.asarray(a, dtype=float) for a in initial)
 
-    X = np.empty((len(x0), n_total + 1))
-    Z = np.empty((len(z0), n_total + 1))
-    X[:, 0], Z[:, 0] = x0, z0
-    stats = {"nsteps": 0, "nfevals": 0, "njevals": 0, "retries": 0, "idas_messages": []}
+    # one row per output point (IDAS's own output layout: each chunk writes its rows in place, no copy)
+    XT = np.empty((n_total + 1, len(x0)))
+    ZT = np.empty((n_total + 1, len(z0)))
+    XT[0], ZT[0] = x0, z0
+    stats = {"nsteps": 0, "nfevals": 0, "njevals": 0, "retries": 0, "chunks": 0, "last_step_s": None,
+             "idas_messages": []}
 
     def note(text):   # IDAS's own messages (kept off stderr): the first few, for the record
         for line in text.splitlines():
             if line.strip() and len(stats["idas_messages"]) < 10:
                 stats["idas_messages"].append(f"chunk from t = {k0 * dt:.6g} s: {line.strip()[:200]}")
-    xk, zk = x0, z0
+    xk, zk = np.array(x0, dtype=float), np.array(z0, dtype=float)     # the chunk's start (copies)
     k0 = 0
-    for n_chunk in sizes:
-        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, max(dt * n_chunk, 1e-6))
+    pending = list(sizes)
+    while pending:
+        n_chunk = pending.pop(0)
+        F = _integrator(model, "idas", n_chunk, n_chunk * dt, rtol, atol, _max_step_points(n_chunk, dt) * dt)
         # CasADi holds input column j on the interval (t_{j-1}, t_j] of the output grid: column j carries
         # the input of the interval that *ends* at grid point j (U[:, k] is the input on [t_k, t_{k+1}))
         uc = np.concatenate([U[:, k0:k0 + 1], U[:, k0:k0 + n_chunk]], axis=1)
         pc = np.concatenate([pvec, [k0 * dt]])
         out = None
         t_failed, err_texts = None, []
-        for attempt, (rt, at) in enumerate(((rtol, atol), (rtol * 0.01, atol * 0.01))):
+        # a long chunk that fails is re-run as FALLBACK_POINTS pieces (the last good time is then known to
+        # within one piece, and each piece gets the tighter retry); a piece is retried at 100× tighter tolerances
+        tries = ((rtol, atol),) if n_chunk > FALLBACK_POINTS else ((rtol, atol), (rtol * 0.01, atol * 0.01))
+        for attempt, (rt, at) in enumerate(tries):
             Fi = F if attempt == 0 else _integrator(model, "idas", n_chunk, n_chunk * dt, rt, at, dt)
             try:
+                rows = slice(k0, k0 + n_chunk + 1)
                 with _captured_stderr() as cap:
-                    if hasattr(Fi, "run"):
-                        xf, zf = Fi.run(xk, zk, pc, uc)      # straight into numpy memory
+                    if hasattr(Fi, "run"):                   # straight into the run's rows
+                        Fi.run(xk, zk, pc, uc, XT[rows], ZT[rows])
                     else:                                      # any CasADi integrator (tests swap it in)
                         out = Fi(x0=xk, z0=zk, p=pc, u=uc)
-                        xf, zf = out["xf"].full(), out["zf"].full()
+                        XT[rows], ZT[rows] = out["xf"].full().T, out["zf"].full().T
                 out = True
-                if not np.all(np.isfinite(xf)):
+                # the chunk's first row is its start: the previous chunk's end (IDAS wrote its own start there,
+                # z after calc_ic)
+                XT[k0], ZT[k0] = xk, zk
+                if not (np.isfinite(XT[rows]).all() and np.isfinite(ZT[rows]).all()):
                     raise RuntimeError("non-finite state")
                 st = Fi.stats()
                 stats["nsteps"] += int(st.get("nsteps", 0))
                 stats["nfevals"] += int(st.get("nfevals", 0))
                 stats["njevals"] += int(st.get("nlinsetups", 0))
+                stats["chunks"] += 1
+                # IDAS's current step at the chunk end (time-scaled integrators count in output intervals)
+                stats["last_step_s"] = float(st.get("hcur", float("nan"))) * getattr(Fi, "h", 1.0)
                 note(cap["text"])
                 break
             except RuntimeError as exc:
@@ -1018,10 +1070,14 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 m_t = _AT_T.findall(cap["text"])
                 if m_t:
                     try:
-                        t_failed = k0 * dt + float(m_t[-1])
+                        # IDAS reports its own time: output intervals for the time-scaled integrator
+                        t_failed = k0 * dt + float(m_t[-1]) * getattr(Fi, "h", 1.0)
                     except ValueError:
                         pass
                 stats["retries"] += 1
+        if out is None and n_chunk > FALLBACK_POINTS:
+            pending[:0] = _chunk_sizes(n_chunk, FALLBACK_POINTS)
+            continue
         if out is None:
             last = dict(zip(model.state_names, (xk * model.state_scale).tolist()))
             kind, cause = _classify_failure(err_texts[-1] if err_texts else "")
@@ -1032,16 +1088,11 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
                 f"Likely cause: {cause}. Last good state (t = {k0 * dt:.6g} s): "
                 + ", ".join(f"{k}={v:.4g}" for k, v in last.items()) + ".",
                 t_reached=k0 * dt, last_state=last, t_failed=t_failed, cause=kind)
-        X[:, k0 + 1:k0 + n_chunk + 1] = xf[:, 1:]
-        Z[:, k0 + 1:k0 + n_chunk + 1] = zf[:, 1:]
-        xk, zk = X[:, k0 + n_chunk], Z[:, k0 + n_chunk]
+        xk, zk = XT[k0 + n_chunk].copy(), ZT[k0 + n_chunk].copy()
         k0 += n_chunk
 
-    n = n_total + 1
-    X, Z, U = X[:, :n], Z[:, :n], U[:, :n]
-    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
-        raise SimulationError(f"{scenario or 'simulation'}: the integrated state became non-finite",
-                              cause="non-finite")
+    # every row was checked finite with its chunk; the run's states as (n_x × n_out+1) views
+    X, Z = XT.T, ZT.T
     signals = _LazySignals(model, t, X, Z, U, pvec, scenario)
     return SimulationResult(t=t, signals=signals, states=X * model.state_scale[:, None],
                             alg=Z * model.alg_scale[:, None], model_options=model.options, params=params,
