@@ -25,19 +25,61 @@ Modes
 
 Transient and fit (our choice, stated)
 --------------------------------------
-The thesis skips a fixed 0.2 s.  We skip ``max(skip_periods/f, min_skip)``
-(default 5 periods and at least 50 ms: the slowest closed-loop modes that
-matter have time constants of a few ms; the remaining slow mode, the PI
-integrator at ≈ 0.006 Hz, has a residue of ≈ 1 % and is absorbed by the trend
-terms of the fit) and then fit over ``max(fit_periods, ceil(min_fit·f))``
-whole periods (default 3 periods and at least 20 ms).  The jet-pipe mode, with
-no rod and no loop, uses 2 periods / 5 ms for both (:func:`default_fit`).
-In the closed mode a shorter skip, ``max(1 period, min_skip)``, is taken where
-the response has measurably settled: every single period of that fit window
-has the same x_volt/V_set ratio as its first to ``SETTLE_TOL`` = 1e-6
-(relative); otherwise the fixed skip is used (``_closed_loop_run``; each point
-records which in ``settle``).  On the thesis base case this shortens the
-points below ≈ 2.4 Hz (8 → 4 periods) and changes their ratio by ≤ 1e-7.
+The thesis skips a fixed 0.2 s.  The *fixed criterion* skips
+``max(skip_periods/f, min_skip)`` (default 5 periods and at least 50 ms: the
+closed-loop modes that matter have time constants of a few ms to ≈ 0.2 s; the
+slowest, the PI integrator at ≈ 0.006 Hz, has a residue of ≈ 1 % and is
+absorbed by the trend terms of the fit) and then fits over
+``max(fit_periods, ceil(min_fit·f))`` whole periods (default 3 periods and at
+least 20 ms).  The jet-pipe mode, with no rod and no loop, uses 2 periods /
+5 ms for both (:func:`default_fit`); the open and jet-pipe modes use the fixed
+criterion.
+
+Steady state of the closed mode (the campaign's criterion)
+-----------------------------------------------------------
+A closed-mode test is simulated in pieces (``_steady_state_run``): first the
+fit window's ``n_fit`` periods, then ``SETTLE_PIECE`` = 5 ms (at least one
+period) at a time, each piece continuing from the last state.  After each
+piece the x_volt/V_set ratio R_j of every new single period is taken (a DFT of
+the period: exact for a periodic signal whatever its harmonics), and the first
+fit window [m, m + n_fit) whose estimated transient
+(:func:`transient_estimate`) is ≤ ``SETTLE_TOL`` = 1e-5 of |R| is taken:
+a geometric decay R_j = R_∞ + C·q^j is measured from the last three ratios
+ΔR_j/ΔR_{j−1} (agreeing to 25 %), and the decay still to come bounded by
+max|ΔR|/(1 − |q|); where the decay is not geometric (the period-to-period
+scatter, ≈ 5e-6 at −40 °C and high frequency) q = 0.5 is assumed.  The window keeps the fixed
+criterion's length n_fit and the same fit (the trend terms let a distorted
+output's harmonics leak into the fundamental by an amount that depends on the
+window's length, so a shorter window would change the answer, by up to 7e-3 at
+1 kHz).  If no window has settled by the fixed criterion's length, the fixed
+window [n_skip, n_skip + n_fit) is taken.  Each point records its
+``settle`` (criterion, periods skipped and simulated, the estimate).
+
+The tolerance is tied to what is delivered against a tight reference (IDAS
+rtol 1e-8, skip max(10 periods, 0.15 s), the same fit; bench
+``campaign_accuracy``, all 40 thesis frequencies): with the continuation below
+the campaign's errors |CL/CL_ref − 1| are ≈ 2–4e-6 in the median and
+≤ 1.7e-4 at the worst point (−40 °C, 7 Hz, where the response still changes
+by 1e-4 a period after the fixed skip and the reference itself is not
+settled), against 4.8–6.4e-6 and 6.4e-4 for the fixed criterion from the
+equilibrium.  IDAS runs at ``FitSettings.rtol`` 1e-6 / atol 1e-7: rtol 1e-5
+raised the median error at −40 °C 4× (measured with the continuation).
+
+Continuation in frequency (:func:`run_campaign`)
+------------------------------------------------
+A campaign runs each closed-mode case as ``chains_per_case`` (default 2)
+chains of neighbouring frequencies (:func:`continuation_chains`, of equal
+estimated cost), each from its highest frequency down: the first point of a
+chain starts from the equilibrium, every next one from the final state of the
+one before (``response_point(initial_state=...)``).  Every test ends after
+whole periods, at the sine's phase 0, where the next sine starts, so the start
+is phase-aligned; the orbits of neighbouring log-spaced frequencies are close,
+so the transient left to decay is small (at 1 kHz ≈ 1e-2 of the ratio in the
+first period instead of 0.2).  Going down rather than up matters at the 1e-5
+level: the mean rod, load and feedback positions of an orbit keep a history
+(friction and the slow integrator mode), and the descending chain, whose
+earlier orbits move the rod less, stays closer to a start from rest
+(ascending, −40 °C lost accuracy at 170–350 Hz: 2e-5 against 6e-6).
 
 The fit is a least-squares fit of ``a·cos + b·sin + c + d·t`` on a grid of
 ``points_per_period`` (default 40, ≥ 20) samples per period, so a slow drift
@@ -59,7 +101,10 @@ layer (:class:`analysis.executor.LocalProcesses`, 2 workers by default, or a Das
 stderr, and caches every point as one JSON file in ``.ehsa_cache/freq/``
 (overridable) named by the SHA-256 of every input: all parameter values, the
 conditions, the model options, the mode, frequency, amplitude, the fit
-settings and a hash of the model and analysis source code.  Each file carries
+settings, the steady-state criterion's constants, a hash of the model and
+analysis source code and, for a point of a continuation chain, the chain's
+frequencies up to it (its start is their final state).  A chain is taken from
+the cache only whole, otherwise it is run again.  Each file carries
 a checksum of its payload; an unreadable or inconsistent file is recomputed.
 A failed point is recorded (``ok: false`` and the error) and the campaign
 goes on; failures are not cached.
@@ -89,7 +134,7 @@ __all__ = ["FitSettings", "Case", "response_point", "frequency_response", "thesi
            "input_advance", "MODES"]
 
 MODES = ("closed", "open", "jet-pipe")
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 JET_PIPE_MIN_POINTS = 200
 
 
@@ -192,68 +237,166 @@ def _linear_start(op, input_name, amplitude, w):
     return op.x0 + dx, op.z0 + dz
 
 
-#: Settle detection of the closed-mode sine test (see :func:`_closed_loop_run`): the fundamental ratio of
-#: every single period of a candidate fit window must agree with that of its first period to this
-#: relative tolerance for the shortened skip to be taken.
-SETTLE_TOL = 1e-6
-#: Periods at least skipped before a settled window may start (and never less than ``min_skip``).
-SETTLE_MIN_PERIODS = 1
+#: Steady-state criterion of the closed-mode sine test (module docstring, "Steady state"; :func:`transient_estimate`):
+#: the bound on the estimated transient left in the settled window's x_volt/V_set ratio (relative).
+SETTLE_TOL = 2e-6
+#: Periods at least simulated before a settled window may start.
+SETTLE_MIN_PERIODS = 0
+#: Per-period decay factor assumed for a transient whose geometric decay could not be measured.
+SETTLE_Q_DEFAULT = 0.5
+#: Relative agreement of the last three ratios ΔR_j/ΔR_{j−1} for the decay to count as geometric.
+SETTLE_GEOMETRIC_AGREEMENT = 0.25
+#: Each continuation of an unsettled run adds this much simulated time [s] (at least one period).
+SETTLE_PIECE = 0.005
+
+
+def criterion_settings() -> dict:
+    """The constants of the steady-state criterion (part of every cache key)."""
+    return {"tol": SETTLE_TOL, "min_periods": SETTLE_MIN_PERIODS,
+            "q_default": SETTLE_Q_DEFAULT, "geometric_agreement": SETTLE_GEOMETRIC_AGREEMENT,
+            "piece_s": SETTLE_PIECE}
 
 
 class _Joined:
-    """Signals of two consecutive runs joined on one time axis (the second starts where the first ended)."""
+    """Signals of consecutive runs joined on one time axis (each starts where the previous one ended)."""
 
-    def __init__(self, first, second, t_shift):
-        self._a, self._b = first, second
-        self.t = np.concatenate([first.t, second.t[1:] + t_shift])
+    def __init__(self, *runs):
+        self._runs = runs
+        ts, shift = [runs[0].t], runs[0].t[-1]
+        for r in runs[1:]:
+            ts.append(r.t[1:] + shift)
+            shift = shift + r.t[-1]
+        self.t = np.concatenate(ts)
         self._cache = {}
 
     def __getitem__(self, name):
         if name not in self._cache:
-            self._cache[name] = np.concatenate([self._a[name], self._b[name][1:]])
+            parts = [self._runs[0][name]] + [r[name][1:] for r in self._runs[1:]]
+            self._cache[name] = np.concatenate(parts)
         return self._cache[name]
+
+    def final_state(self):
+        return self._runs[-1].final_state()
 
 
 def _period_ratios(t, y_in, y_out, w, N, periods):
-    """Fundamental ratio Y_out/Y_in of each single period ``j`` in ``periods`` (N samples a period)."""
+    """Fundamental ratio Y_out/Y_in of each single period ``j`` in ``periods`` (N samples a period).
+
+    A plain DFT of the period's N samples (no trend terms): exact for a periodic signal whatever its
+    harmonics (below N/2), so the sequence changes only while the response does.  (A fit with a trend
+    over a single period lets a distorted output's harmonics leak into the fundamental — a bias that
+    is the same every period but depends on the window's length.)
+    """
     out = []
     for j in periods:
         sl = slice(j * N, (j + 1) * N)
-        Yi, _ = _fit_smooth(t[sl], y_in[sl], w)
-        Yo, _ = _fit_smooth(t[sl], y_out[sl], w)
-        out.append(Yo / Yi)
+        e = np.exp(-1j * w * t[sl])
+        out.append(complex(np.dot(y_out[sl], e) / np.dot(y_in[sl], e)))
     return np.array(out)
 
 
-def _closed_loop_run(run, initial, w, N, n_skip, n_fit, fit, f):
-    """The closed-mode sine run with settle detection; returns (result, periods skipped, settle record).
+def transient_estimate(R, m, window, q_default=None, agreement=None):
+    """Estimated transient left in the window [m, m + window) of a sequence of per-period ratios.
 
-    The fixed criterion skips ``n_skip`` periods (``FitSettings.windows``: max(5 periods, 50 ms)) before
-    the fit window of ``n_fit`` periods.  Where that skip is long against the loop's own transients (a
-    few ms to ≈ 0.2 s: at low frequency 5 periods are seconds), the run first goes only to
-    ``k = max(SETTLE_MIN_PERIODS, ceil(min_skip·f))`` periods plus the fit window, and takes the window
-    [k, k + n_fit) if it is already periodic: the x_volt/V_set ratio of each of its single periods
-    equals that of its first period within ``SETTLE_TOL`` (relative).  Otherwise the run continues (from
-    its last state) to the fixed skip, and the window is the fixed one — the result of the fixed
-    criterion.  The detection can only shorten the skip where the response has measurably settled.
+    Parameters
+    ----------
+    R : array of complex
+        The fundamental ratio of each single period (0, 1, 2, …) of one sine test.
+    m : int
+        First period of the window (periods m … m + window − 1 must be in ``R``, and m − 1 for a
+        one-period window).
+    window : int
+        Periods in the window (the fit window's ``n_fit``).
+    q_default, agreement : float, default ``SETTLE_Q_DEFAULT``, ``SETTLE_GEOMETRIC_AGREEMENT``
+
+    Returns
+    -------
+    (estimate, q) : float, complex or None
+        ``estimate`` bounds |R_m − R_∞|/|R|, the transient left in the window's first period (the fit
+        over the window averages smaller ones), for a transient that decays geometrically by a factor
+        q a period, R_j = R_∞ + C·q^j: with d the largest relative change |R_j − R_{j−1}|/|R| between the
+        window's periods (from the one before it for a one-period window), the decay still to come sums
+        to at most d/(1 − |q|) (exact for a real positive q).  q is measured as ΔR_j/ΔR_{j−1} when the
+        last three such ratios (ending with the window) agree to ``agreement`` — the geometric
+        assumption checked; a measured |q| ≥ 1 is a growing response (estimate ∞).  Where they
+        disagree (the scatter of the single-period ratios — ≈ 5e-6 from period to period at −40 °C
+        and high frequency —, or a mix of modes) or the sequence is too short, q = ``q_default`` is
+        assumed (d × 2 for 0.5).  ``q`` is the measured factor, or None.
     """
-    k = max(int(SETTLE_MIN_PERIODS), int(math.ceil(fit.min_skip * f - 1e-9)))
-    if n_fit < 2 or k >= n_skip:
-        return run(n_skip + n_fit, initial), n_skip, {"criterion": "fixed", "periods_skipped": n_skip}
-    first = run(k + n_fit, initial)
-    R = _period_ratios(first.t, first["v_set"], first["x_volt"], w, N, range(k, k + n_fit))
-    spread = float(np.max(np.abs(R - R[0])) / abs(R[0]))
-    if spread <= SETTLE_TOL:
-        return first, k, {"criterion": "settled", "periods_skipped": k, "period_spread": spread}
-    rest = run(n_skip - k, first.final_state())
-    joined = _Joined(first, rest, first.t[-1])
-    return joined, n_skip, {"criterion": "fixed (not settled)", "periods_skipped": n_skip,
-                            "period_spread_at_short_skip": spread}
+    window = int(window)
+    q_default = SETTLE_Q_DEFAULT if q_default is None else float(q_default)
+    agreement = SETTLE_GEOMETRIC_AGREEMENT if agreement is None else float(agreement)
+    R = np.asarray(R, complex)
+    end = m + window                      # exclusive
+    first = m if window >= 2 else m - 1   # the changes within the window (a one-period window: from the one before)
+    if first < 0 or end > R.size:
+        raise ValueError(f"window [{m}, {end}) needs periods {first}..{end - 1}; the sequence has {R.size}")
+    ref = abs(R[end - 1])
+    dR = np.diff(R[first:end])
+    d = float(np.max(np.abs(dR))) / ref
+    q = None
+    hist = np.diff(R[max(0, end - 5):end])          # the last 4 changes → 3 ratios
+    if hist.size >= 4 and np.all(hist != 0):
+        rho = hist[1:] / hist[:-1]
+        rbar = complex(np.mean(rho))
+        if abs(rbar) > 0 and np.all(np.abs(rho - rbar) <= agreement * abs(rbar)):
+            q = rbar
+    if q is not None:
+        if abs(q) >= 1:
+            return math.inf, q
+        return d / (1 - abs(q)), q
+    return d / (1 - q_default), None
+
+
+def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
+    """The closed-mode sine run to its steady state; returns (result, first period, periods, record).
+
+    The run is simulated in pieces (each continuing from the last state): first
+    ``SETTLE_MIN_PERIODS + n_fit`` periods, then pieces of ``SETTLE_PIECE`` (at least one period).
+    After each piece the x_volt/V_set ratio of every new single period is fitted, and the first fit
+    window [m, m + n_fit) whose :func:`transient_estimate` is ≤ ``tol`` (default ``SETTLE_TOL``) is
+    taken (the fit window keeps its length: with the trend terms of the fit, the harmonics of a
+    distorted output leak into the fundamental by an amount that depends on the window's length).  If none has settled by ``n_skip + n_fit`` periods — the fixed criterion's length — the
+    fixed window [n_skip, n_skip + n_fit) is taken (the fixed criterion's result).  A negative ``tol``
+    turns the detection off (fixed criterion only).
+    """
+    tol = SETTLE_TOL if tol is None else tol
+    W = int(n_fit)
+    cap = n_skip + n_fit
+    m_min = max(0 if W >= 2 else 1, int(SETTLE_MIN_PERIODS))     # a one-period window needs the period before
+    if tol < 0 or m_min + W >= cap:
+        res = run(cap, initial)
+        return res, n_skip, n_fit, {"criterion": "fixed", "periods_skipped": n_skip, "periods_simulated": cap}
+    runs, R = [], []
+    done, state = 0, initial
+    target = m_min + W
+    last = None
+    while True:
+        r = run(target - done, state)
+        runs.append(r)
+        R.extend(_period_ratios(r.t, r["v_set"], r["x_volt"], w, N, range(target - done)))
+        prev, done, state = done, target, r.final_state()
+        for m in range(max(m_min, prev - W + 1), done - W + 1):     # the windows completed by this piece
+            est, q = transient_estimate(R, m, W)
+            last = (m, est, q)
+            if est <= tol:
+                joined = runs[0] if len(runs) == 1 else _Joined(*runs)
+                rec = {"criterion": "settled", "periods_skipped": m, "periods_simulated": done,
+                       "transient_estimate": est}
+                if q is not None:
+                    rec["decay_per_period"] = abs(q)
+                return joined, m, W, rec
+        if done >= cap:
+            joined = runs[0] if len(runs) == 1 else _Joined(*runs)
+            return joined, n_skip, n_fit, {"criterion": "fixed (not settled)", "periods_skipped": n_skip,
+                                           "periods_simulated": done,
+                                           "transient_estimate_at_end": last[1] if last else None}
+        target = min(cap, done + max(1, int(math.ceil(SETTLE_PIECE * f - 1e-9))))
 
 
 def response_point(f_hz, amplitude, conditions: Conditions | None = None, params: ParameterSet | None = None,
                    mode: str = "closed", model_options: dict | None = None, fit: FitSettings | None = None,
-                   start: str | None = None) -> dict:
+                   start: str | None = None, *, initial_state=None, return_state: bool = False) -> dict:
     """One sine test of the nonlinear model.
 
     Parameters
@@ -268,12 +411,18 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
     start : {"equilibrium", "linear"} or None
         Initial state: the equilibrium (thesis), or the linear periodic steady state.
         Default: "equilibrium" for closed (as the thesis), "linear" for open and jet-pipe.
+    initial_state : (x0, z0), optional
+        Closed mode: start from this scaled state instead (``start`` is then "continued"): the final
+        state of a previous test, which ends after whole periods at the sine's phase 0, where this
+        test's sine starts — the frequency continuation of :func:`run_campaign`.
+    return_state : bool
+        Closed mode: add the run's final scaled state as ``"_final_state"`` (x, z) to the point.
 
     Returns
     -------
     dict with ``f_hz``, ``ok``, and per measured transfer (``cl``, ``ol`` or ``jp``) the complex
     ratio as ``[re, im]``, plus ``distortion`` (output residual), ``peak_error_v``, ``saturated``,
-    ``t_sim`` [s] and ``wall_s``.
+    ``t_sim`` [s] and ``wall_s``; closed mode: ``settle`` (the steady-state criterion's record).
     """
     if mode not in MODES:
         raise ValueError(f"mode '{mode}' is unknown; valid: {', '.join(MODES)}")
@@ -306,13 +455,15 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
         if start == "linear":
             op = operating_point(conditions, params, drive="closed", model_options=model_options)
             initial = _linear_start(op, "x_set_c0", a / G, w)   # ∂f/∂c0 = ∂f/∂x_set
-        res, n_skip, settle = _closed_loop_run(
+        if initial_state is not None:
+            initial, start = initial_state, "continued"
+        res, n_skip, n_fit, settle = _steady_state_run(
             lambda periods, init: simulate(Sine(a / G, f), t_end=periods / f, conditions=conditions, params=params,
                                            dt_out=dt, rtol=fit.rtol, atol=fit.atol, model_options=model_options,
                                            initial=init, scenario=f"sine {f:g} Hz"),
-            initial, w, N, n_skip, n_fit, fit, f)
+            initial, w, N, n_skip, n_fit, f)
         out["settle"] = settle
-        out["t_sim"] = t_end = (n_skip + n_fit) / f
+        out["t_sim"] = t_end = settle["periods_simulated"] / f
     else:
         drive = "open" if mode == "open" else "current"
         op = operating_point(conditions, params, drive=drive, model_options=model_options)
@@ -365,6 +516,8 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
         if mode == "open":
             out["saturated"] = bool(np.max(np.abs(res["v_com"][k0:k1])) > 0.98 * params_c["v_max"])
             out["x_amplitude_m"] = float(0.5 * np.ptp(res["x"][k0:k1]))
+    if return_state and mode == "closed":
+        out["_final_state"] = res.final_state()
     out["wall_s"] = time.perf_counter() - t0
     return out
 
@@ -529,13 +682,21 @@ def code_version() -> str:
     return _CODE_VERSION
 
 
-def _point_key(case: Case, f, params: ParameterSet | None, model_options, fit: FitSettings, start) -> tuple[str, dict]:
+def _point_key(case: Case, f, params: ParameterSet | None, model_options, fit: FitSettings, start,
+               chain=None) -> tuple[str, dict]:
+    """Cache key of one point: SHA-256 of every input it depends on.  A point of a continuation chain
+    (``chain``: the chain's frequencies up to and including ``f``) also depends on every earlier point
+    of its chain (its start is their final state), so the chain's frequencies are part of the key."""
     cond = case.conditions()
     p = cond.apply(ParameterSet() if params is None else params)
     desc = {"format": CACHE_FORMAT, "code": code_version(), "case": asdict(case), "f_hz": repr(float(f)),
             "params": {k: repr(float(v)) for k, v in sorted(p.to_dict().items())},
             "model_options": {k: model_options[k] for k in sorted(model_options or {})},
             "fit": asdict(default_fit(case.mode) if fit is None else fit), "start": start}
+    if case.mode == "closed":
+        desc["criterion"] = criterion_settings()
+    if chain is not None:
+        desc["chain"] = [repr(float(x)) for x in chain]
     blob = json.dumps(desc, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest(), desc
 
@@ -575,19 +736,81 @@ def _json_safe(obj):
     return obj
 
 
+def _failed_point(f, exc):
+    msg = str(exc).splitlines()[0][:300] if str(exc) else type(exc).__name__
+    return {"f_hz": float(f), "ok": False, "error": f"{type(exc).__name__}: {msg}"}
+
+
 def _worker(task):
     case, f, params, model_options, fit, start = task
     try:
         pt = response_point(f, case.amplitude, case.conditions(), params, case.mode, model_options, fit, start)
     except Exception as exc:  # recorded per point; the campaign goes on
-        msg = str(exc).splitlines()[0][:300] if str(exc) else type(exc).__name__
-        pt = {"f_hz": float(f), "ok": False, "error": f"{type(exc).__name__}: {msg}"}
+        pt = _failed_point(f, exc)
     return _json_safe(pt)
+
+
+def _chain_worker(task):
+    """The points of one continuation chain, in order: the first from ``start`` (the equilibrium), each
+    next one from the final state of the one before.  After a failed point the chain goes on from the
+    equilibrium again; such points are flagged ``"continued_after_failure"`` (not cached)."""
+    case, freqs, params, model_options, fit, start = task
+    out, state, broken = [], None, False
+    for f in freqs:
+        try:
+            pt = response_point(f, case.amplitude, case.conditions(), params, case.mode, model_options, fit, start,
+                                initial_state=state, return_state=True)
+            state = pt.pop("_final_state", None)
+        except Exception as exc:  # recorded per point; the chain restarts from the equilibrium
+            pt, state, broken = _failed_point(f, exc), None, True
+            out.append(_json_safe(pt))
+            continue
+        if broken:
+            pt["continued_after_failure"] = True
+        out.append(_json_safe(pt))
+    return out
 
 
 def _point_task(shared, task):
     """One point as an executor task (:mod:`analysis.executor`): ``shared`` is unused."""
     return _worker(task)
+
+
+def _chain_task(shared, task):
+    """One continuation chain as an executor task: a list of points."""
+    return _chain_worker(task)
+
+
+def point_cost(f, fit: FitSettings | None = None) -> float:
+    """Rough relative CPU cost of one closed-mode sine test at ``f`` [Hz] for scheduling: the fixed
+    criterion's periods times a per-period cost falling as f^−0.3 (IDAS steps a period, measured on the
+    thesis base case: ≈ 60 ms at 1 Hz, 25 ms at 100 Hz, 6 ms at 1 kHz)."""
+    fit = FitSettings() if fit is None else fit
+    n_skip, n_fit = fit.windows(f)
+    return (n_skip + n_fit) * float(f) ** -0.3
+
+
+def continuation_chains(freqs, n_chains=2, fit: FitSettings | None = None, descending: bool = True) -> list:
+    """Split a case's frequencies into ``n_chains`` contiguous chains of about equal :func:`point_cost`,
+    each in the order it runs (one task; its first point starts from the equilibrium, every next one from
+    the final state of the one before).
+
+    ``descending`` (the default) runs each chain from its highest frequency down.  Measured on the
+    thesis cases against the tight reference (bench ``campaign_accuracy``): going down, each orbit starts
+    from one of smaller rod motion, and the slow offset it carries (the rod, load and feedback
+    positions' mean: friction and the integrator keep a history at the 1e-5 level) stays closer to that
+    of a start from rest; going up, −40 °C lost accuracy at 170–350 Hz (2e-5 instead of 6e-6).
+    """
+    freqs = [float(f) for f in sorted(freqs)]
+    n = max(1, min(int(n_chains), len(freqs)))
+    cost = np.cumsum([point_cost(f, fit) for f in freqs])
+    cuts = [0]
+    for k in range(1, n):
+        j = int(np.searchsorted(cost, cost[-1] * k / n)) + 1
+        cuts.append(min(max(j, cuts[-1] + 1), len(freqs) - (n - k)))
+    cuts.append(len(freqs))
+    chains = [freqs[a:b] for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+    return [c[::-1] for c in chains] if descending else chains
 
 
 class _Progress:
@@ -627,7 +850,7 @@ class _Progress:
 def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model_options: dict | None = None,
                  fit: FitSettings | None = None, start: str | None = None, workers: int = 2,
                  cache_dir: str | os.PathLike | None = ".ehsa_cache", progress: bool = True,
-                 executor=None) -> list[dict]:
+                 executor=None, continuation: bool = True, chains_per_case: int = 2) -> list[dict]:
     """Run every (case, frequency) sine test, in parallel, with the on-disk cache.
 
     Parameters
@@ -642,43 +865,75 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
     executor : analysis.executor.Executor, optional
         Run the points on it (e.g. a Dask cluster, ``ehsa sweep --scheduler``) instead of the local
         executor of ``workers`` processes.
+    continuation : bool
+        Closed-mode cases (with ``start`` None or "equilibrium"): run each case's frequencies as
+        ``chains_per_case`` continuation chains (:func:`continuation_chains`, one task each, in
+        ascending frequency; the first point of a chain starts from the equilibrium, every next one
+        from the final state of the one before).  False: every point is its own task from ``start``.
+    chains_per_case : int
+        Chains per case (more chains: better load balance over the workers, more starts from rest).
 
     Returns
     -------
     list of dict, one per case: ``case`` (dict), ``label``, ``points`` (sorted by frequency, each with ``ok``),
     ``n_failed``, ``n_cached``.
+
+    Notes
+    -----
+    The cache holds one file per point; the key of a chain point includes the chain's frequencies up to
+    it (:func:`_point_key`).  A chain is taken from the cache only whole; if any of its points is missing
+    the chain is run again (its points depend on each other) and all of them are stored.  Tasks run
+    longest first (estimated by :func:`point_cost`) for a balanced pool.
     """
     freqs = default_frequencies() if freqs_hz is None else np.asarray(freqs_hz, float)
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r} must be a positive integer")
+    if not isinstance(chains_per_case, (int, np.integer)) or chains_per_case < 1:
+        raise ValueError(f"chains_per_case = {chains_per_case!r} must be a positive integer")
     cache = None if cache_dir is None else Path(cache_dir) / "freq"
     results = {c: {} for c in cases}
     cached_count = {c: 0 for c in cases}
-    todo = []
+    todo = []                      # (kind, task, cost): kind "point" or "chain"
     bar = _Progress(len(cases) * len(freqs), enabled=progress)
     keys = {}
     for c in cases:
-        for f in freqs:
-            try:
-                key, desc = _point_key(c, f, params, model_options, fit, start)
-            except ValueError as exc:       # invalid case (e.g. temperature outside the fluid's range)
-                results[c][float(f)] = {"f_hz": float(f), "ok": False, "error": f"ValueError: {exc}"}
-                bar.update(ok=False)
-                continue
-            keys[(c, float(f))] = (key, desc)
-            if cache is not None:
-                pt = cache_load(cache / f"{key}.json", key)
+        chained = continuation and c.mode == "closed" and start in (None, "equilibrium") and len(freqs) > 1
+        groups = continuation_chains(freqs, chains_per_case, fit) if chained else [[float(f)] for f in freqs]
+        for group in groups:
+            found, ok_keys = {}, True
+            for i, f in enumerate(group):
+                try:
+                    key, desc = _point_key(c, f, params, model_options, fit, start,
+                                           chain=group[:i + 1] if chained else None)
+                except ValueError as exc:       # invalid case (e.g. temperature outside the fluid's range)
+                    ok_keys = False
+                    err = f"ValueError: {exc}"
+                    break
+                keys[(c, float(f))] = (key, desc)
+                pt = cache_load(cache / f"{key}.json", key) if cache is not None else None
                 if pt is not None:
-                    results[c][float(f)] = pt
+                    found[float(f)] = pt
+            if not ok_keys:
+                for f in group:
+                    results[c][float(f)] = {"f_hz": float(f), "ok": False, "error": err}
+                    bar.update(ok=False)
+                continue
+            if len(found) == len(group):
+                for f in group:
+                    results[c][float(f)] = found[float(f)]
                     cached_count[c] += 1
                     bar.update(ok=True, cached=True)
-                    continue
-            todo.append((c, float(f), params, model_options, fit, start))
+                continue
+            cost = sum(point_cost(f, fit) for f in group)
+            if chained:
+                todo.append(("chain", (c, list(group), params, model_options, fit, start), cost))
+            else:
+                todo.append(("point", (c, group[0], params, model_options, fit, start), cost))
 
-    def finish(task, pt):
-        c, f = task[0], task[1]
+    def store(c, pt):
+        f = float(pt["f_hz"])
         results[c][f] = pt
-        if cache is not None and pt.get("ok"):
+        if cache is not None and pt.get("ok") and not pt.get("continued_after_failure"):
             key, desc = keys[(c, f)]
             try:
                 cache_store(cache / f"{key}.json", key, desc, pt)
@@ -686,20 +941,38 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
                 print(f"ehsa: warning: could not write the cache ({exc})", file=sys.stderr)
         bar.update(ok=bool(pt.get("ok")))
 
+    def finish(i, rec):
+        kind, task, _ = todo[i]
+        c = task[0]
+        if kind == "point":
+            store(c, rec)
+            return
+        if isinstance(rec, dict):             # the whole chain failed (dead worker)
+            rec = [dict(rec, f_hz=float(f)) for f in task[1]]
+        for pt in rec:
+            store(c, pt)
+
     if todo:
-        # longest first (high frequencies take the most integrator steps) for a balanced pool
-        todo.sort(key=lambda tk: -tk[1])
+        todo.sort(key=lambda t: -t[2])       # longest first, for a balanced pool
         if executor is None:
             from .executor import InProcess, LocalProcesses
             executor = InProcess() if workers == 1 or len(todo) == 1 else LocalProcesses(min(workers, len(todo)))
 
-        def failed(i, why, runtime):           # a dead worker: record the point and go on
-            return {"f_hz": todo[i][1], "ok": False, "error": f"worker failed: {why}"}
+        def failed(i, why, runtime):           # a dead worker: record the point(s) and go on
+            kind, task, _ = todo[i]
+            return {"f_hz": float(task[1][0] if kind == "chain" else task[1]), "ok": False,
+                    "error": f"worker failed: {why}"}
 
-        executor.map(_point_task, None, todo, lambda i, pt: finish(todo[i], pt), on_failure=failed)
+        executor.map(_campaign_task, None, [(k, t) for k, t, _ in todo], finish, on_failure=failed)
     out = []
     for c in cases:
         pts = [results[c][float(f)] for f in freqs]
         out.append({"case": asdict(c), "label": c.label, "points": pts,
                     "n_failed": sum(1 for p in pts if not p.get("ok")), "n_cached": cached_count[c]})
     return out
+
+
+def _campaign_task(shared, item):
+    """An executor task of :func:`run_campaign`: ("point", task) → a point, ("chain", task) → a list."""
+    kind, task = item
+    return _chain_task(shared, task) if kind == "chain" else _point_task(shared, task)

@@ -381,74 +381,123 @@ def campaign(workers=2, points=40, log=None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "ehsa", "sweep", "--points", str(points), "--workers", str(workers),
                "--no-cache", "--out", tmp, "--json"]
+        load0 = os.getloadavg()
         r0 = os.times()
         t0 = time.perf_counter()
         p = subprocess.run(cmd, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         r1 = os.times()
+        load1 = os.getloadavg()
+        busy = None
+        try:
+            import json
+            res = json.loads((Path(tmp) / "sweep.json").read_text())["results"]
+            busy = sum(pt.get("wall_s") or 0.0 for r in res for pt in r["points"])
+            periods = sum((pt.get("settle") or {}).get("periods_simulated", 0) for r in res for pt in r["points"])
+            settled = sum(1 for r in res for pt in r["points"] if (pt.get("settle") or {}).get("criterion") == "settled")
+            npts = sum(len(r["points"]) for r in res)
+        except (OSError, ValueError, KeyError):
+            pass
     cpu = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
-    log(f"    ehsa sweep: {wall:.1f} s wall, {cpu:.1f} s CPU (rc {p.returncode})")
+    log(f"    ehsa sweep: {wall:.1f} s wall, {cpu:.1f} s CPU (rc {p.returncode}), load {load0[0]:.1f} → {load1[0]:.1f}")
     out = {"command": " ".join(["ehsa"] + cmd[3:5] + cmd[5:9] + ["--out", "DIR", "--json"]), "wall_s": wall,
-           "cpu_children_s": cpu, "returncode": p.returncode, "threshold_s": 60.0}
+           "cpu_children_s": cpu, "returncode": p.returncode, "threshold_s": 60.0,
+           "loadavg_1min_before_after": [load0[0], load1[0]]}
+    if busy is not None:
+        # the sum of the tests' own wall times over the workers: with perfect balance the run would take
+        # this / workers (plus start-up); the gap to the measured wall is imbalance, start-up and load
+        out.update({"sum_test_wall_s": busy, "ideal_wall_s": busy / workers, "points": npts,
+                    "periods_simulated": periods, "points_settled": settled})
     if p.returncode != 0:
         out["stderr"] = p.stderr[-800:]
     try:
         from analysis import frequency as FR
         fit = FR.FitSettings()
-        out["steady_state_criterion"] = (
-            f"each frequency f: skip max({fit.skip_periods:g} periods, {fit.min_skip:g} s) from the equilibrium, "
-            f"then fit max({fit.fit_periods} periods, {fit.min_fit:g} s) of whole periods "
-            f"({fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g}); "
-            f"the skip is shortened to max({FR.SETTLE_MIN_PERIODS} period, {fit.min_skip:g} s) where every period "
-            f"of that fit window has the same x_volt/V_set ratio to {FR.SETTLE_TOL:g} (settle detection)")
+        out["steady_state_criterion"] = steady_state_criterion()
         out["cases"] = len(FR.thesis_cases())
     except ImportError:  # pragma: no cover
         pass
     return out
 
 
-def campaign_accuracy(cases=((5.0, 20.0), (5.0, -40.0)), every=2, log=None) -> dict:
-    """The campaign's closed-loop ratios against a tight reference, for its criterion and tolerance variants.
+def steady_state_criterion() -> str:
+    """The campaign's steady-state criterion in words, from the constants of analysis.frequency."""
+    from analysis import frequency as FR
+    fit = FR.FitSettings()
+    return (f"each case's frequencies in 2 continuation chains, each from its highest frequency down (the first "
+            f"point from the equilibrium, every next one from the final state of the one before, phase-aligned: "
+            f"whole periods end at the sine's phase 0); each point simulated in pieces until its fit window of "
+            f"max({fit.fit_periods} periods, {fit.min_fit:g} s) has an estimated transient ≤ {FR.SETTLE_TOL:g} of "
+            f"the x_volt/V_set ratio (single-period ratios: a geometric decay measured from the last three "
+            f"ΔR_j/ΔR_(j−1), else the change across the window with a decay of {FR.SETTLE_Q_DEFAULT:g} a period "
+            f"assumed), at most to the fixed criterion (skip max({fit.skip_periods:g} periods, "
+            f"{fit.min_skip:g} s)); fit of a·cos + b·sin + c + d·t over whole periods, "
+            f"{fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g}")
 
-    Reference: rtol 1e-8 / atol 1e-9, skip max(10 periods, 0.15 s) (twice the campaign's transient), the
-    same fit.  Variants: the fixed criterion at the campaign's rtol 1e-6 (settle detection off), settle
-    detection at rtol 1e-6 (the default), 1e-5 and 1e-4.  Every ``every``-th of the 40 thesis frequencies;
-    errors are |CL/CL_ref − 1| (complex, so gain and phase together), with the CPU time of each variant.
+
+def campaign_accuracy(cases=((5.0, 20.0), (5.0, -40.0), (5.0, 130.0)), every=1, log=None) -> dict:
+    """The campaign's closed-loop ratios against a tight reference, for its criterion variants.
+
+    Reference: IDAS rtol 1e-8 / atol 1e-9, every point from the equilibrium, skip max(10 periods, 0.15 s)
+    (twice the fixed criterion's transient), the same fit.  Variants, all at the campaign's rtol 1e-6:
+    the fixed criterion from the equilibrium (rounds 1–2), the new steady-state criterion from the
+    equilibrium (no continuation), and the campaign's default (continuation chains + the criterion,
+    through ``run_campaign`` in this process).  Every ``every``-th of the 40 thesis frequencies; errors
+    are |CL/CL_ref − 1| (complex, so gain and phase together), with the CPU time of each variant.  A
+    frequency whose reference run fails (IDAS too much work at rtol 1e-8) is left out of the statistics
+    and named.
     """
     from analysis import frequency as FR
     log = log or (lambda *a: None)
     fs = FR.default_frequencies()[::every]
-    variants = [("reference (rtol 1e-8, skip max(10 periods, 0.15 s))",
-                 FR.FitSettings(skip_periods=10, min_skip=0.15, rtol=1e-8, atol=1e-9), False),
-                ("fixed skip, rtol 1e-6 (round 1)", FR.FitSettings(), False),
-                ("settle detection, rtol 1e-6 (default)", FR.FitSettings(), True),
-                ("settle detection, rtol 1e-5", FR.FitSettings(rtol=1e-5, atol=1e-6), True),
-                ("settle detection, rtol 1e-4", FR.FitSettings(rtol=1e-4, atol=1e-5), True)]
-    out = {"frequencies_hz": [float(f) for f in fs], "cases": []}
+    ref_fit = FR.FitSettings(skip_periods=10, min_skip=0.15, rtol=1e-8, atol=1e-9)
+
+    def points(case, fit, settle):
+        tol = FR.SETTLE_TOL
+        FR.SETTLE_TOL = tol if settle else -1.0
+        try:
+            out = []
+            for f in fs:
+                try:
+                    out.append(complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=fit)["cl"]))
+                except Exception:  # noqa: BLE001 -- recorded as a missing point
+                    out.append(complex(np.nan, np.nan))
+            return np.array(out)
+        finally:
+            FR.SETTLE_TOL = tol
+
+    def campaign_points(case):
+        r = FR.run_campaign([case], fs, workers=1, cache_dir=None, progress=False)[0]["points"]
+        return np.array([complex(*p["cl"]) if p.get("ok") else complex(np.nan, np.nan) for p in r]), r
+
+    out = {"frequencies_hz": [float(f) for f in fs], "cases": [],
+           "reference": "IDAS rtol 1e-8 / atol 1e-9, from the equilibrium, skip max(10 periods, 0.15 s), same fit",
+           "criterion": steady_state_criterion()}
     for amp, temp in cases:
         case = FR.Case(amp, temp)
-        rows, ref = [], None
-        for label, fit, settle in variants:
-            tol = FR.SETTLE_TOL
-            FR.SETTLE_TOL = tol if settle else -1.0
-            try:
-                c0 = time.process_time()
-                cl = np.array([complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=fit)["cl"])
-                               for f in fs])
-                cpu = time.process_time() - c0
-            finally:
-                FR.SETTLE_TOL = tol
-            if ref is None:
-                ref = cl
-                rows.append({"variant": label, "cpu_s": cpu})
-                continue
-            e = np.abs(cl / ref - 1)
+        c0 = time.process_time()
+        ref = points(case, ref_fit, False)
+        rows = [{"variant": "reference (rtol 1e-8, skip max(10 periods, 0.15 s))", "cpu_s": time.process_time() - c0}]
+        bad = ~np.isfinite(ref)
+        variants = [("fixed criterion from the equilibrium (rounds 1–2)", lambda: points(case, FR.FitSettings(), False)),
+                    ("new criterion from the equilibrium (no continuation)",
+                     lambda: points(case, FR.FitSettings(), True)),
+                    ("new criterion + continuation chains (default)", lambda: campaign_points(case)[0])]
+        for label, fn in variants:
+            c0 = time.process_time()
+            cl = fn()
+            cpu = time.process_time() - c0
+            ok = np.isfinite(cl) & ~bad
+            e = np.abs(cl[ok] / ref[ok] - 1)
+            fo = fs[ok]
             rows.append({"variant": label, "cpu_s": cpu, "cl_error_max": float(e.max()),
                          "cl_error_median": float(np.median(e)),
-                         "phase_error_max_deg": float(np.degrees(np.max(np.abs(np.angle(cl / ref))))),
-                         "worst_f_hz": float(fs[int(np.argmax(e))])})
-            log(f"    {case.label}: {label}: CPU {cpu:.1f} s, max |ΔCL|/|CL| {e.max():.2e}")
-        out["cases"].append({"case": case.label, "rows": rows})
+                         "phase_error_max_deg": float(np.degrees(np.max(np.abs(np.angle(cl[ok] / ref[ok]))))),
+                         "worst_f_hz": float(fo[int(np.argmax(e))]), "n_points": int(ok.sum()),
+                         "errors": [float(x) for x in e]})
+            log(f"    {case.label}: {label}: CPU {cpu:.1f} s, max |ΔCL|/|CL| {e.max():.2e}, median {np.median(e):.2e}")
+        out["cases"].append({"case": case.label, "rows": rows,
+                             "reference_failed_hz": [float(f) for f in fs[bad]]})
     return out
 
 

@@ -7,6 +7,17 @@ one factor at a time around the base case 5 V, 20 °C, 17 MPa, as the thesis
 does: set amplitude 2/5/6/8 V, temperature −40/−10/5/20/50/80/130 °C, supply
 pressure 17/20 MPa (11 cases); ``--design full`` runs the full factorial.
 Points are cached on disk, so a rerun of an unchanged case costs nothing.
+
+Steady state (analysis.frequency, module docstring): each case's frequencies
+run as continuation chains (``--chains``, 2 by default, each from its highest
+frequency down; the first point of a chain starts from the equilibrium, every
+next one from the final state of the one before — whole periods end at the
+sine's phase 0, where the next sine starts).  A point is simulated in pieces
+until its fit window (max(3 periods, 20 ms)) has an estimated transient
+≤ SETTLE_TOL = 1e-5 of the x_volt/V_set ratio (per-period ratios, geometric
+decay measured or assumed), at most to the fixed criterion (skip
+max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7.  ``--no-continuation``
+starts every point from the equilibrium (same criterion).
 """
 from __future__ import annotations
 
@@ -56,10 +67,34 @@ def add_campaign_args(p, points_default=40):
 
 EXAMPLES = ['ehsa sweep --amplitudes 2,5 --temperatures 20 --points 10']   # shown by --help
 
+STEADY_STATE_HELP = (
+    "Nonlinear closed-loop sine tests (V_set -> x_volt, and err -> V_F/B inside the loop). Steady state: each "
+    "case's frequencies run as --chains continuation chains, each from its highest frequency down (the first "
+    "point from the equilibrium, every next one from the final state of the one before); a point is simulated "
+    "until its fit window of max(3 periods, 20 ms) has an estimated transient <= 1e-5 of the x_volt/V_set "
+    "ratio (from the per-period ratios: geometric decay measured, or 0.8 a period assumed), at most to the "
+    "fixed criterion (skip max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7.")
+
+
+def positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (valid: 1..40)") from None
+    if not 1 <= v <= 40:
+        raise argparse.ArgumentTypeError(f"{v} is outside the valid range 1..40")
+    return v
+
 
 def add_parser(sub):
-    p = sub.add_parser("sweep", help="nonlinear frequency-response campaign (thesis Figs. 64–72), parallel and cached")
+    p = sub.add_parser("sweep", help="nonlinear frequency-response campaign (thesis Figs. 64–72), parallel and cached",
+                       description=STEADY_STATE_HELP)
     add_campaign_args(p)
+    g = p.add_argument_group("steady state")
+    g.add_argument("--chains", type=positive_int, default=2, metavar="N",
+                   help="continuation chains per case, each one task for the workers (default 2)")
+    g.add_argument("--no-continuation", action="store_true",
+                   help="start every sine test from the equilibrium instead of the previous frequency's orbit")
     p.add_argument("--out", default="out/sweep", metavar="DIR")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
@@ -101,7 +136,8 @@ def run_cases(args):
     try:
         results = run_campaign(cases, frequencies_from(args), params=params, workers=args.workers,
                                cache_dir=None if args.no_cache else args.cache_dir, progress=show_progress(args),
-                               executor=ex)
+                               executor=ex, continuation=not getattr(args, "no_continuation", False),
+                               chains_per_case=getattr(args, "chains", 2))
     finally:
         if ex is not None:
             ex.close()
