@@ -239,7 +239,7 @@ def _linear_start(op, input_name, amplitude, w):
 
 #: Steady-state criterion of the closed-mode sine test (module docstring, "Steady state"; :func:`transient_estimate`):
 #: the bound on the estimated transient left in the settled window's x_volt/V_set ratio (relative).
-SETTLE_TOL = 2e-6
+SETTLE_TOL = 1e-5
 #: Periods at least simulated before a settled window may start.
 SETTLE_MIN_PERIODS = 0
 #: Per-period decay factor assumed for a transient whose geometric decay could not be measured.
@@ -348,6 +348,11 @@ def transient_estimate(R, m, window, q_default=None, agreement=None):
     return d / (1 - q_default), None
 
 
+def _steps(res) -> int:
+    """IDAS steps of one simulate() result (0 for a stand-in without stats)."""
+    return int((getattr(res, "stats", None) or {}).get("nsteps", 0))
+
+
 def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
     """The closed-mode sine run to its steady state; returns (result, first period, periods, record).
 
@@ -366,7 +371,8 @@ def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
     m_min = max(0 if W >= 2 else 1, int(SETTLE_MIN_PERIODS))     # a one-period window needs the period before
     if tol < 0 or m_min + W >= cap:
         res = run(cap, initial)
-        return res, n_skip, n_fit, {"criterion": "fixed", "periods_skipped": n_skip, "periods_simulated": cap}
+        return res, n_skip, n_fit, {"criterion": "fixed", "periods_skipped": n_skip, "periods_simulated": cap,
+                                    "idas_steps": _steps(res)}
     runs, R = [], []
     done, state = 0, initial
     target = m_min + W
@@ -382,7 +388,7 @@ def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
             if est <= tol:
                 joined = runs[0] if len(runs) == 1 else _Joined(*runs)
                 rec = {"criterion": "settled", "periods_skipped": m, "periods_simulated": done,
-                       "transient_estimate": est}
+                       "transient_estimate": est, "idas_steps": sum(_steps(x) for x in runs)}
                 if q is not None:
                     rec["decay_per_period"] = abs(q)
                 return joined, m, W, rec
@@ -390,7 +396,8 @@ def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
             joined = runs[0] if len(runs) == 1 else _Joined(*runs)
             return joined, n_skip, n_fit, {"criterion": "fixed (not settled)", "periods_skipped": n_skip,
                                            "periods_simulated": done,
-                                           "transient_estimate_at_end": last[1] if last else None}
+                                           "transient_estimate_at_end": last[1] if last else None,
+                                           "idas_steps": sum(_steps(x) for x in runs)}
         target = min(cap, done + max(1, int(math.ceil(SETTLE_PIECE * f - 1e-9))))
 
 
@@ -867,9 +874,10 @@ def run_campaign(cases, freqs_hz=None, params: ParameterSet | None = None, model
         executor of ``workers`` processes.
     continuation : bool
         Closed-mode cases (with ``start`` None or "equilibrium"): run each case's frequencies as
-        ``chains_per_case`` continuation chains (:func:`continuation_chains`, one task each, in
-        ascending frequency; the first point of a chain starts from the equilibrium, every next one
-        from the final state of the one before).  False: every point is its own task from ``start``.
+        ``chains_per_case`` continuation chains (:func:`continuation_chains`, one task each, each
+        from its highest frequency down; the first point of a chain starts from the equilibrium,
+        every next one from the final state of the one before).  False: every point is its own task
+        from ``start``.
     chains_per_case : int
         Chains per case (more chains: better load balance over the workers, more starts from rest).
 

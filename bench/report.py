@@ -234,8 +234,9 @@ def speed_section(res) -> list:
               f"{cp.get('steady_state_criterion', '–')}.", ""]
     ca = c.get("campaign_accuracy", {})
     if ca.get("cases"):
-        L += ["Accuracy of the campaign's closed-loop ratio against a tight reference (every 2nd thesis "
-              "frequency; |CL/CL_ref − 1| of the complex ratio; CPU of the sine tests in this process):", "",
+        L += [f"Accuracy of the campaign's closed-loop ratio against a tight reference ({len(ca.get('frequencies_hz', []))} "
+              "thesis frequencies; |CL/CL_ref − 1| of the complex ratio; CPU of the sine tests in this process; "
+              f"reference: {ca.get('reference', 'rtol 1e-8, skip max(10 periods, 0.15 s)')}):", "",
               "| case | variant | CPU [s] | max error | median error | max phase error [°] | worst at [Hz] |",
               "|---|---|---|---|---|---|---|"]
         for cs in ca["cases"]:
@@ -245,8 +246,11 @@ def speed_section(res) -> list:
                     continue
                 L.append(f"| {cs['case']} | {r['variant']} | {_s(r['cpu_s'])} | {r['cl_error_max']:.2e} | "
                          f"{r['cl_error_median']:.2e} | {r['phase_error_max_deg']:.2e} | {r['worst_f_hz']:.4g} |")
-        L += ["", "The campaign keeps rtol 1e-6: rtol 1e-4 loses accuracy at −40 °C and rtol 1e-5 raises the median "
-              "error there (compare the rows); the settle detection leaves the errors unchanged.", ""]
+        failed = [f"{cs['case']}: {', '.join(f'{f:.3g}' for f in cs['reference_failed_hz'])} Hz"
+                  for cs in ca["cases"] if cs.get("reference_failed_hz")]
+        L += ["", "The campaign keeps rtol 1e-6 (rtol 1e-5 raised the median error at −40 °C 4×, measured with the "
+              "continuation)." + (" Left out where the reference run failed (IDAS too much work at rtol 1e-8): "
+                                  + "; ".join(failed) + "." if failed else ""), ""]
     L += _misses(res)
     return L
 
@@ -316,16 +320,19 @@ def _misses(res) -> list:
     if t and not t["met"]:
         cp = c.get("campaign", {})
         n = 40 * (cp.get("cases") or 11)
+        bal = ""
+        if cp.get("ideal_wall_s"):
+            bal = (f" The tests' own wall times sum to {_s(cp['sum_test_wall_s'])}: {_s(cp['ideal_wall_s'])} a "
+                   f"worker with perfect balance; {cp.get('points_settled')} of {cp.get('points')} points settled "
+                   f"before the fixed criterion's length, {cp.get('periods_simulated')} periods simulated in all; "
+                   f"load average {cp['loadavg_1min_before_after'][0]:.1f} → {cp['loadavg_1min_before_after'][1]:.1f} "
+                   f"on 2 cores.")
         out.append(f"- **Frequency campaign: {_s(t['value'])} against ≤ 60 s** ({_s(cp.get('cpu_children_s'))} CPU "
-                   f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test). Every test starts from "
-                   f"the equilibrium and integrates at the campaign's own rtol 1e-6 (kept: rtol 1e-4 loses accuracy "
-                   f"at −40 °C, see the accuracy table) through a transient of at least 50 ms. Measured on the base "
-                   f"case (13.1 s CPU for its 40 tests, before the settle detection): 1–10 Hz 5.5 s (8 periods each, "
-                   f"≈ 4.6–9 k IDAS steps a period: the rod rings at every reversal), 10–100 Hz 2.9 s, 100–1000 Hz "
-                   f"4.7 s (50 ms skip + 20 ms fit = 70 periods at 1 kHz); "
-                   f"settle detection shortens only the low ones (4 instead of 8 periods simulated below ≈ 2.4 Hz on the "
-                   f"base case); between ≈ 2.4 and 140 Hz the response is still changing by 1e-5…1e-3 per period "
-                   f"after the fixed skip, so no shorter skip is as accurate.")
+                   f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test)." + bal +
+                   " Criterion: " + (cp.get("steady_state_criterion") or "–") + ". The IDAS steps are the cost "
+                   "(≈ 4.6–9 k a period at 1–10 Hz: the rod rings at every reversal); the campaign keeps rtol 1e-6 "
+                   "(rtol 1e-5 raised the median error at −40 °C 4×), and where the response still changes by "
+                   "1e-5…1e-4 a period after the fixed skip (−40 °C, 5–30 Hz) no shorter run is as accurate.")
     if out:
         out = ["### Missed targets: by how much, and where the time goes", ""] + out + [""]
     return out

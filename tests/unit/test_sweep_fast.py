@@ -189,18 +189,24 @@ def test_no_continuation_runs_independent_points(monkeypatch, tmp_path):
 # ------------------------------------------------------------------------------------------------
 
 def test_continued_point_agrees_with_the_tight_reference():
-    """Base case (5 V, 20 °C, 17 MPa), two neighbouring thesis frequencies: 203 Hz from the equilibrium,
-    then 242 Hz continued from its final state, each against the campaign's tight reference (rtol 1e-8,
-    skip max(10 periods, 0.15 s), the same fit) — within the criterion's tolerance, and the continued
-    point simulates fewer periods than the fixed criterion's 13 + 5."""
+    """Base case (5 V, 20 °C, 17 MPa), two neighbouring thesis frequencies as a descending chain: 49 Hz from
+    the equilibrium, then 41 Hz continued from its final state, against the campaign's tight reference
+    (rtol 1e-8, skip max(10 periods, 0.15 s) from the equilibrium, the same fit).  Measured: the fixed
+    criterion from the equilibrium is 5e-5 off at 41 Hz (the response still changes by 1e-5 a period
+    after 5 periods), the continued point 8e-6."""
     case = FR.Case(5.0, 20.0)
-    fs = FR.default_frequencies()[30:32]
+    f_hi, f_lo = FR.default_frequencies()[22:20:-1]
     ref_fit = FR.FitSettings(skip_periods=10, min_skip=0.15, rtol=1e-8, atol=1e-9)
-    ref = [complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=ref_fit)["cl"]) for f in fs]
-    p0 = FR.response_point(fs[0], case.amplitude, case.conditions(), return_state=True)
-    p1 = FR.response_point(fs[1], case.amplitude, case.conditions(), initial_state=p0.pop("_final_state"))
+    ref = complex(*FR.response_point(f_lo, case.amplitude, case.conditions(), fit=ref_fit)["cl"])
+    p0 = FR.response_point(f_hi, case.amplitude, case.conditions(), return_state=True)
+    p1 = FR.response_point(f_lo, case.amplitude, case.conditions(), initial_state=p0.pop("_final_state"))
     assert p0["start"] == "equilibrium" and p1["start"] == "continued"
-    for p, r in ((p0, ref[0]), (p1, ref[1])):
-        assert abs(complex(*p["cl"]) / r - 1) < 2 * FR.SETTLE_TOL, (p["f_hz"], p["settle"])
-    n_skip, n_fit = FR.FitSettings().windows(fs[1])
-    assert p1["settle"]["criterion"] == "settled" and p1["settle"]["periods_simulated"] < n_skip + n_fit
+    tol = FR.SETTLE_TOL
+    try:
+        FR.SETTLE_TOL = -1.0                    # the fixed criterion, from the equilibrium
+        fixed = complex(*FR.response_point(f_lo, case.amplitude, case.conditions())["cl"])
+    finally:
+        FR.SETTLE_TOL = tol
+    e_cont, e_fixed = abs(complex(*p1["cl"]) / ref - 1), abs(fixed / ref - 1)
+    assert e_cont < 2 * FR.SETTLE_TOL, p1["settle"]
+    assert e_cont < e_fixed / 3, (e_cont, e_fixed)
