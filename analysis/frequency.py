@@ -358,12 +358,13 @@ def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
 
     The run is simulated in pieces (each continuing from the last state): first
     ``SETTLE_MIN_PERIODS + n_fit`` periods, then pieces of ``SETTLE_PIECE`` (at least one period).
-    After each piece the x_volt/V_set ratio of every new single period is fitted, and the first fit
-    window [m, m + n_fit) whose :func:`transient_estimate` is ≤ ``tol`` (default ``SETTLE_TOL``) is
-    taken (the fit window keeps its length: with the trend terms of the fit, the harmonics of a
-    distorted output leak into the fundamental by an amount that depends on the window's length).  If none has settled by ``n_skip + n_fit`` periods — the fixed criterion's length — the
-    fixed window [n_skip, n_skip + n_fit) is taken (the fixed criterion's result).  A negative ``tol``
-    turns the detection off (fixed criterion only).
+    After each piece the x_volt/V_set ratio of every new single period is taken (:func:`_period_ratios`),
+    and the first fit window [m, m + n_fit) whose :func:`transient_estimate` is ≤ ``tol`` (default
+    ``SETTLE_TOL``) is taken (the fit window keeps its length: with the trend terms of the fit, the
+    harmonics of a distorted output leak into the fundamental by an amount that depends on the
+    window's length).  If none has settled by ``n_skip + n_fit`` periods — the fixed criterion's
+    length — the fixed window [n_skip, n_skip + n_fit) is taken (the fixed criterion's result).  A
+    negative ``tol`` turns the detection off (fixed criterion only).
     """
     tol = SETTLE_TOL if tol is None else tol
     W = int(n_fit)

@@ -202,7 +202,8 @@ def test_corrupt_cache_entry_is_recomputed(tmp_path, monkeypatch):
     monkeypatch.setattr(freq, "response_point", fake_point)
     cases = [freq.Case()]
     freqs = [1.0, 10.0, 100.0, 300.0, 1000.0]
-    run = lambda: freq.run_campaign(cases, freqs, workers=1, cache_dir=tmp_path, progress=False)
+    # one task per point (continuation chains are taken from the cache only whole: tests/unit/test_sweep_fast.py)
+    run = lambda: freq.run_campaign(cases, freqs, workers=1, cache_dir=tmp_path, progress=False, continuation=False)
     first = run()
     assert sorted(calls) == freqs
     files = sorted((tmp_path / "freq").glob("*.json"))
