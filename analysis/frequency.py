@@ -57,13 +57,15 @@ window [n_skip, n_skip + n_fit) is taken.  Each point records its
 
 The tolerance is tied to what is delivered against a tight reference (IDAS
 rtol 1e-8, skip max(10 periods, 0.15 s), the same fit; bench
-``campaign_accuracy``, all 40 thesis frequencies): with the continuation below
-the campaign's errors |CL/CL_ref − 1| are ≈ 2–4e-6 in the median and
-≤ 1.7e-4 at the worst point (−40 °C, 7 Hz, where the response still changes
-by 1e-4 a period after the fixed skip and the reference itself is not
-settled), against 4.8–6.4e-6 and 6.4e-4 for the fixed criterion from the
-equilibrium.  IDAS runs at ``FitSettings.rtol`` 1e-6 / atol 1e-7: rtol 1e-5
-raised the median error at −40 °C 4× (measured with the continuation).
+``campaign_accuracy``, all 40 thesis frequencies, 5 V at 20, −40 and 130 °C):
+with the continuation below the campaign's errors |CL/CL_ref − 1| are 2.0e-6,
+4.6e-6 and 1.9e-6 in the median and 4.8e-5, 1.7e-4 and 3.7e-5 at the worst
+point (−40 °C, 7 Hz, where the response still changes by 1e-4 a period after
+the fixed skip and the reference itself is not settled), against 6.4e-6,
+4.8e-6, 5.3e-6 and 6.2e-4, 1.8e-4, 6.4e-4 for the fixed criterion from the
+equilibrium.  The same criterion without the continuation changes little
+(−40 °C median 4.9e-6): the gain in accuracy is the continuation's.  IDAS runs at ``FitSettings.rtol`` 1e-6 / atol 1e-7: rtol 1e-5
+(with continuation chains) gave a median error of 1.9e-5 at −40 °C, 4× worse.
 
 Continuation in frequency (:func:`run_campaign`)
 ------------------------------------------------

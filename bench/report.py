@@ -248,8 +248,8 @@ def speed_section(res) -> list:
                          f"{r['cl_error_median']:.2e} | {r['phase_error_max_deg']:.2e} | {r['worst_f_hz']:.4g} |")
         failed = [f"{cs['case']}: {', '.join(f'{f:.3g}' for f in cs['reference_failed_hz'])} Hz"
                   for cs in ca["cases"] if cs.get("reference_failed_hz")]
-        L += ["", "The campaign keeps rtol 1e-6 (rtol 1e-5 raised the median error at −40 °C 4×, measured with the "
-              "continuation)." + (" Left out where the reference run failed (IDAS too much work at rtol 1e-8): "
+        L += ["", "The campaign keeps rtol 1e-6 (rtol 1e-5 with continuation chains gave a median error of 1.9e-5 "
+              "at −40 °C, 4× worse)." + (" Left out where the reference run failed (IDAS too much work at rtol 1e-8): "
                                   + "; ".join(failed) + "." if failed else ""), ""]
     L += _misses(res)
     return L
@@ -331,7 +331,7 @@ def _misses(res) -> list:
                    f"in the workers, ≈ {_s((cp.get('cpu_children_s') or 0) / n)} a sine test)." + bal +
                    " Criterion: " + (cp.get("steady_state_criterion") or "–") + ". The IDAS steps are the cost "
                    "(≈ 4.6–9 k a period at 1–10 Hz: the rod rings at every reversal); the campaign keeps rtol 1e-6 "
-                   "(rtol 1e-5 raised the median error at −40 °C 4×), and where the response still changes by "
+                   "(rtol 1e-5 with continuation chains: median error 1.9e-5 at −40 °C, 4× worse), and where the response still changes by "
                    "1e-5…1e-4 a period after the fixed skip (−40 °C, 5–30 Hz) no shorter run is as accurate.")
     if out:
         out = ["### Missed targets: by how much, and where the time goes", ""] + out + [""]

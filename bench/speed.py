@@ -429,8 +429,8 @@ def steady_state_criterion() -> str:
             f"whole periods end at the sine's phase 0); each point simulated in pieces until its fit window of "
             f"max({fit.fit_periods} periods, {fit.min_fit:g} s) has an estimated transient ≤ {FR.SETTLE_TOL:g} of "
             f"the x_volt/V_set ratio (single-period ratios: a geometric decay measured from the last three "
-            f"ΔR_j/ΔR_(j−1), else the change across the window with a decay of {FR.SETTLE_Q_DEFAULT:g} a period "
-            f"assumed), at most to the fixed criterion (skip max({fit.skip_periods:g} periods, "
+            f"ΔR_j/ΔR_(j−1), else {FR.SETTLE_Q_DEFAULT:g} a period assumed; estimate = largest per-period change "
+            f"/ (1 − decay)), at most to the fixed criterion (skip max({fit.skip_periods:g} periods, "
             f"{fit.min_skip:g} s)); fit of a·cos + b·sin + c + d·t over whole periods, "
             f"{fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g}")
 
