@@ -15,7 +15,7 @@ next one from the final state of the one before — whole periods end at the
 sine's phase 0, where the next sine starts).  A point is simulated in pieces
 until its fit window (max(3 periods, 20 ms)) has an estimated transient
 ≤ SETTLE_TOL = 1e-5 of the x_volt/V_set ratio (per-period ratios, geometric
-decay measured or assumed), at most to the fixed criterion (skip
+decay measured, or 0.5 a period assumed), at most to the fixed criterion (skip
 max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7.  ``--no-continuation``
 starts every point from the equilibrium (same criterion).
 """
@@ -72,8 +72,10 @@ STEADY_STATE_HELP = (
     "case's frequencies run as --chains continuation chains, each from its highest frequency down (the first "
     "point from the equilibrium, every next one from the final state of the one before); a point is simulated "
     "until its fit window of max(3 periods, 20 ms) has an estimated transient <= 1e-5 of the x_volt/V_set "
-    "ratio (from the per-period ratios: geometric decay measured, or 0.8 a period assumed), at most to the "
-    "fixed criterion (skip max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7.")
+    "ratio (from the per-period ratios: geometric decay measured, or 0.5 a period assumed), at most to the "
+    "fixed criterion (skip max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7. Against a tight reference "
+    "(rtol 1e-8, skip max(10 periods, 0.15 s)) the median error of the closed-loop ratio is 2-5e-6, the worst "
+    "1.7e-4 (-40 degC, 7 Hz).")
 
 
 def positive_int(text):
