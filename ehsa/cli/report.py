@@ -54,7 +54,7 @@ def add_parser(sub):
     from analysis.margin_envelope import AMPLITUDES_V, RETURN_MPA, SUPPLY_MPA, TEMPERATURES_C
     p = sub.add_parser("report", help="reports: `report margins` — margins, bandwidth and resonance peak at every "
                                       "corner of the envelope, in every regime, worst case marked (Markdown, HTML, JSON)")
-    p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-[\d.eE+-]*(,\s*-?[\d.eE+-]+)+$")
+    p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-\.?\d[^\s]*,")   # "-40,20" or "-40,abc": a value
     p.add_argument("kind", choices=["margins"], help="which report")
     g = p.add_argument_group("envelope")
     g.add_argument("--fluids", type=_fluid_list, default=None, metavar="NAME,…|all",

@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 
 from .bode import _json_clean, add_frequency_args, bode_figure, frequencies_from
-from .common import fluid_name, quantity
+from .common import fluid_name, load_params, quantity
 from .progress import show_progress
 
 
@@ -46,9 +46,12 @@ def float_list(kind):
     return conv
 
 
+CAMPAIGN_CONDITIONS = {"T": "--temperatures (°C)", "p_s": "--pressures (MPa)", "p_r": "--return-pressure (MPa)"}
+
+
 def add_campaign_args(p, points_default=40):
     # let "--temperatures -40,20" through: a comma list of numbers is a value, not an option
-    p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-[\d.eE+-]*(,\s*-?[\d.eE+-]+)+$")
+    p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-\.?\d[^\s]*,")   # "-40,20" or "-40,abc": a value
     g = p.add_argument_group("campaign")
     g.add_argument("--amplitudes", type=float_list("V"), default=[2.0, 5.0, 6.0, 8.0], metavar="V,V,…",
                    help="set amplitudes [V] (default 2,5,6,8)")
@@ -124,9 +127,8 @@ def check_campaign_args(args):
 
 def run_cases(args):
     """Build the case list, run the campaign; returns (cases, results, base)."""
-    from ehsa_sym.parameters import ParameterSet
     from analysis.frequency import run_campaign, thesis_cases
-    params = ParameterSet.from_file(args.params) if args.params else None
+    params = load_params(args.params, CAMPAIGN_CONDITIONS) if args.params else None
     cases = thesis_cases(args.amplitudes, args.temperatures, args.pressures, design=args.design, fluid=args.fluid,
                          return_pressure_mpa=args.return_pressure / 1e6)
     a0 = 5.0 if 5.0 in args.amplitudes else args.amplitudes[0]
