@@ -56,6 +56,8 @@ __all__ = ["saturation_df", "jet_pipe_chain_df", "coulomb_df", "lugre_df", "stat
            "describing_margins", "LOOPS"]
 
 LOOPS = ("closed", "open")
+#: default highest odd harmonic of the balance where the PI output saturates (describing_response)
+HARMONICS = 7
 _OUTPUTS = ("x", "v_com", "x_jp", "x_volt", "v_fb", "v_err")
 
 
@@ -149,30 +151,18 @@ def _friction_constants(P, p1, p2):
     return (f_st, P["sigma0"], P["sigma1"], P["v_sigma1"], P["b_visc"], P["a_stribeck"], P["v_stribeck"])
 
 
-def lugre_df(X, omega, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck, v_stribeck, n=None):
-    """Complex DF N = F̂/X̂ of the LuGre seal friction for a rod displacement x = X·cos ωt [N/m].
+def lugre_force_half_period(xp, h, omega, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck, v_stribeck):
+    """LuGre seal force [N] of the periodic, half-wave-symmetric solution for a rod motion given by its slope.
 
-    The bristle equation dz/dθ = x'(θ) − σ₀|x'(θ)|·z/g(v) (θ = ωt, x' = −X sin θ) is linear in z, so its
-    periodic, odd-symmetric solution (z(θ + π) = −z(θ)) follows in one pass: over a half period
-    z(π) = Φ·z(0) + ψ, hence z(0) = −ψ/(1 + Φ).  It is integrated with the exact exponential step of
-    each (frozen-coefficient) interval; F = σ₀z + σ₁e^{−(v/v_d)²}·ż + σ₂v and N = (1/(πX))∫F e^{−jθ}dθ.
-
-    Returns
-    -------
-    complex
-        Re N is the equivalent stiffness [N/m], Im N / ω the equivalent damping [N·s/m].
+    ``xp`` is dx/dθ at the ``n`` midpoints of equal intervals ``h`` covering the half period θ ∈ [0, π)
+    of an odd-harmonic motion (x(θ + π) = −x(θ), so z(θ + π) = −z(θ)); θ = ωt.  The bristle equation
+    dz/dθ = x' − σ₀|x'|·z/g(v) is linear in z: over the half period z(π) = Φ·z(0) + ψ, hence
+    z(0) = −ψ/(1 + Φ), integrated with the exact exponential step of each frozen-coefficient interval
+    (§2.4 friction law).  Returns F = σ₀z + σ₁e^{−(v/v_d)²}·ż + σ₂v at the midpoints.
     """
-    X = float(X)
+    xp = np.asarray(xp, float)
+    n = xp.size
     w = float(omega)
-    if not (X > 0 and w > 0):
-        raise ValueError(f"lugre_df needs X > 0 and omega > 0 (got X = {X!r}, omega = {w!r})")
-    bmax = sigma0 * X / f_st                      # largest rate of the bristle decay per radian
-    if n is None:
-        n = int(min(max(2000, math.pi * bmax / 0.05), 20000))
-    th = np.linspace(0.0, math.pi, n + 1)
-    h = th[1] - th[0]
-    tm = th[:-1] + 0.5 * h                        # interval midpoints (frozen coefficients)
-    xp = -X * np.sin(tm)                          # dx/dθ
     v = w * xp
     g = f_st * (1 + a_stribeck * np.exp(-(v / v_stribeck) ** 2))
     b = sigma0 * np.abs(xp) / g                   # dz/dθ = xp − b·z
@@ -198,7 +188,36 @@ def lugre_df(X, omega, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck, v_str
     z = Pk * z0 + S
     zm = 0.5 * (z[:-1] + z[1:])
     zdot = w * (xp - b * zm)                      # dz/dt at the midpoints
-    F = sigma0 * zm + sigma1 * np.exp(-(v / v_sigma1) ** 2) * zdot + sigma2 * v
+    return sigma0 * zm + sigma1 * np.exp(-(v / v_sigma1) ** 2) * zdot + sigma2 * v
+
+
+def _lugre_points(amplitude_slope, f_st, sigma0):
+    """Half-period grid size of :func:`lugre_force_half_period`: ≤ 0.05 of bristle decay per interval."""
+    bmax = sigma0 * amplitude_slope / f_st        # largest rate of the bristle decay per radian
+    return int(min(max(2000, math.pi * bmax / 0.05), 20000))
+
+
+def lugre_df(X, omega, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck, v_stribeck, n=None):
+    """Complex DF N = F̂/X̂ of the LuGre seal friction for a rod displacement x = X·cos ωt [N/m].
+
+    The periodic, odd-symmetric bristle solution of :func:`lugre_force_half_period` for x' = −X sin θ,
+    and N = (1/(πX))∫F e^{−jθ}dθ.
+
+    Returns
+    -------
+    complex
+        Re N is the equivalent stiffness [N/m], Im N / ω the equivalent damping [N·s/m].
+    """
+    X = float(X)
+    w = float(omega)
+    if not (X > 0 and w > 0):
+        raise ValueError(f"lugre_df needs X > 0 and omega > 0 (got X = {X!r}, omega = {w!r})")
+    if n is None:
+        n = _lugre_points(X, f_st, sigma0)
+    h = math.pi / n
+    tm = (np.arange(n) + 0.5) * h                 # interval midpoints (frozen coefficients)
+    F = lugre_force_half_period(-X * np.sin(tm), h, w, f_st, sigma0, sigma1, v_sigma1, sigma2, a_stribeck,
+                                v_stribeck)
     # half-wave symmetry: the fundamental over [0, 2π) is twice that over [0, π)
     Fh = 2.0 / math.pi * np.sum(F * np.exp(-1j * tm)) * h
     return complex(Fh / X)
@@ -356,6 +375,285 @@ def _balance(lp: _Loop, w, A, tol=1e-5, max_iter=60):
     return Y, df, am, it, converged
 
 
+# ------------------------------------------------------------------------------------------------
+# two-harmonic balance with the receiver-flow describing function (the onset of saturation)
+# ------------------------------------------------------------------------------------------------
+
+#: samples of the half period (chain, spring) and of the full period (receiver flows) for the waveforms
+_HALF_POINTS = 2000
+_FLOW_POINTS = 256
+
+
+@dataclasses.dataclass
+class _Ports:
+    """What the two-harmonic balance adds to :class:`_Loop`: injection ports and the receiver-flow law.
+
+    All in the model's scaled states (as :meth:`_Loop._reduced`).  ``Cq`` are the rows of the linear
+    net chamber flows q1, q2 (algebraic variables eliminated), ``bq`` the columns of a flow injected
+    into chamber 1 / 2 (∂ṗ_i/∂q_i = β_i/(V_i·scale), read from the x_jp1 column, through which the jet
+    pipe reaches ṗ_i only via q_i), ``bf`` the column of a force on the rod (the model input f_ext).
+    """
+    Cq: np.ndarray
+    bq: np.ndarray
+    bf: np.ndarray
+    df_out: np.ndarray       # output rows' feedthrough of f_ext (zero for the outputs used)
+    ip: tuple                # indices of p1, p2 in the state vector
+    x0: np.ndarray
+    z0: np.ndarray
+    u0: np.ndarray
+    pvec: np.ndarray
+    Kx: np.ndarray           # z − z0 = −Kx·(x − x0): the algebraic variables on the linear manifold
+    flows: object            # CasADi map of the model's q1, q2 signals over _FLOW_POINTS samples
+
+
+def _ports(lp: _Loop) -> _Ports:
+    op = lp.op
+    m = op.model
+    J = jacobians(op, ("q1", "q2") + _OUTPUTS)
+    gz = J["g_z"]
+    Kx = np.linalg.solve(gz, J["g_x"])
+    fxr = J["f_x"] - J["f_z"] @ Kx
+    C = J["h_x"] - J["h_z"] @ Kx
+    Cq = C[:2]
+    names = list(m.state_names)
+    ip = (names.index("p1"), names.index("p2"))
+    bq = np.zeros((fxr.shape[0], 2))
+    for i in range(2):
+        col = [names.index(n) for n in names if n.startswith("x_jp")]
+        c = [fxr[ip[i], k] / Cq[i, k] for k in col if abs(Cq[i, k]) > 0]
+        if not c or max(abs(ci - c[0]) for ci in c) > 1e-6 * abs(c[0]):
+            raise ValueError("the chamber pressure rates do not take the receiver flows as the model was "
+                             "assumed to; the receiver-flow describing function cannot be built")
+        bq[ip[i], i] = c[0]
+    iu = m.input_names.index("f_ext")
+    Ku = np.linalg.solve(gz, J["g_u"][:, [iu]])
+    bf = (J["f_u"][:, [iu]] - J["f_z"] @ Ku).ravel()
+    dfo = (J["h_u"][:, [iu]] - J["h_z"] @ Ku).ravel()[2:]
+    flows = m.signal_function(["q1", "q2"]).map(_FLOW_POINTS)
+    return _Ports(Cq=Cq, bq=bq, bf=bf, df_out=dfo, ip=ip, x0=np.asarray(op.x0, float).ravel(),
+                  z0=np.asarray(op.z0, float).ravel(), u0=np.asarray(op.u0, float).ravel(),
+                  pvec=np.asarray(op.pvec, float).ravel(), Kx=Kx, flows=flows)
+
+
+def _half_harmonics(y, tm, h):
+    """(H1, H3) of an odd-harmonic signal sampled at the half-period midpoints: y ≈ Re(Σ H_k e^{jkθ})."""
+    return (2.0 / math.pi * h * np.sum(y * np.exp(-1j * tm)), 2.0 / math.pi * h * np.sum(y * np.exp(-3j * tm)))
+
+
+class _MultiHarmonic:
+    """Harmonic balance of the loop with the fundamental and the odd harmonics 3 … K (module docstring).
+
+    Descriptors (the unknowns): the quasi-linear element gains at the fundamental — friction + spring
+    (σ₀', σ₁' substituted), the chain gain k_s (complex: K_p, K_i → k_s·K_p, k_s·K_i) and the receiver
+    flow gains N_q1, N_q2 (complex factors on the linear flow rows) — and, at each harmonic k ≥ 3, the
+    injections: each element's k-th harmonic less its quasi-linear gain times its input's k-th
+    harmonic.  At kω the loop carries the same quasi-linear gains plus these injections (at the PI
+    output, on the rod as a force, into each chamber as a flow).  The balance is exact for waveforms
+    made of these harmonics, whatever the split between gain and injection (the split only conditions
+    the iteration).
+    """
+
+    def __init__(self, lp: _Loop, ports: _Ports, w, A, harmonics):
+        self.lp, self.pt, self.w, self.A = lp, ports, float(w), float(A)
+        self.ks_h = tuple(range(1, int(harmonics) + 1, 2))
+        n = _HALF_POINTS
+        self.h = math.pi / n
+        self.tm = (np.arange(n) + 0.5) * self.h
+        nf = _FLOW_POINTS
+        self.tf = np.arange(nf) * (2 * math.pi / nf)
+        self.dAq = [np.outer(ports.bq[:, i], ports.Cq[i]) for i in range(2)]
+        P = lp.op.params
+        self.kp, self.ki = P["K_p"], P["K_i"]
+        self.jp = [i for i, nm in enumerate(lp.op.model.state_names) if nm.startswith("x_jp")]
+        self.evaluations = 0
+        self.d_mean = np.zeros(2)                      # chamber mean-pressure shifts (scaled), warm start
+
+    @property
+    def size(self):
+        return 5 + 4 * (len(self.ks_h) - 1)
+
+    def _harm(self, y, theta, h, k):
+        """k-th harmonic of an odd-harmonic signal on the half-period midpoints."""
+        return 2.0 / math.pi * h * np.sum(y * np.exp(-1j * k * theta))
+
+    # linear loop -------------------------------------------------------------------------------
+    def matrices(self, v):
+        lp = self.lp
+        s0, s1, ks, nq1, nq2 = v[:5]
+        ix = lp.names.index
+        b = lp.base
+        delta = (s0 - b[ix("sigma0")], s1 - b[ix("sigma1")], (ks - 1) * b[ix("K_p")], (ks - 1) * b[ix("K_i")], 0.0)
+        Am, B, C, D = lp._matrices(delta)
+        return Am + (nq1 - 1) * self.dAq[0] + (nq2 - 1) * self.dAq[1], B, C, D
+
+    def solve(self, k, v, mats):
+        """State phasors and outputs at k·ω (absolute amplitudes, V_set = A at the fundamental)."""
+        lp, pt = self.lp, self.pt
+        Am, B, C, D = mats
+        ks = v[2]
+        wk = k * self.w
+        if k == 1:
+            xs, rv, rf, rq1, rq2 = self.A / lp.gain_set, 0.0, 0.0, 0.0, 0.0
+        else:
+            j = 5 + 4 * (self.ks_h.index(k) - 1)
+            rv, rf, rq1, rq2 = v[j:j + 4]
+            # the chain's k-th harmonic enters at the PI output, through the set point (e = G·x_set − V_F/B):
+            # δx_set = r_v / (k_s·(K_p + K_i/(jkω))·G)
+            xs = rv / (ks * (self.kp + self.ki / (1j * wk)) * lp.gain_set)
+        rhs = B.ravel() * xs - pt.bf * rf + pt.bq[:, 0] * rq1 + pt.bq[:, 1] * rq2
+        X = np.linalg.solve(1j * wk * np.eye(Am.shape[0]) - Am, rhs)
+        Y = C @ X + D.ravel() * xs - pt.df_out * rf
+        out = dict(zip(_OUTPUTS, Y))
+        out["u"] = (out["v_com"] - rv) / ks          # unsaturated PI output u = K_p·e + I
+        return X, out
+
+    # elements ----------------------------------------------------------------------------------
+    def wave(self, H, theta):
+        return sum(Hk * np.exp(1j * k * theta) for k, Hk in zip(self.ks_h, H)).real
+
+    def chain_wave(self, U, theta):
+        """Quasi-static jet-pipe deflection [m] of the chain for u = Re Σ U_k·e^{jkθ}."""
+        lp = self.lp
+        xf = lp.h0 * np.clip(self.wave(U, theta), -lp.v_max, lp.v_max)
+        a = np.abs(xf)
+        return np.where(a > lp.x_lim, lp.x_lim + lp.k_net * (a - lp.x_lim) / (lp.k_net + lp.k_stop), a) * np.sign(xf)
+
+    def chain(self, U):
+        """(k_s, injections r_v,k): the chain's equivalent PI output x_jp/h0 against u."""
+        ve = self.chain_wave(U, self.tm) / self.lp.h0
+        Hs = [self._harm(ve, self.tm, self.h, k) for k in self.ks_h]
+        ks = Hs[0] / U[0]
+        return ks, [Hk - ks * Uk for Hk, Uk in zip(Hs[1:], U[1:])]
+
+    def forces(self, Xr, f_st):
+        """(σ₀', σ₁', injections r_F,k) of the seal friction + spring cage for x = Re Σ X_k·e^{jkθ}."""
+        lp = self.lp
+        _, s0, s1, vd, s2, a_st, v_st = lp.f_const
+
+        def slope(theta):
+            return sum(1j * k * Xk * np.exp(1j * k * theta) for k, Xk in zip(self.ks_h, Xr)).real
+        xp = slope(self.tm)
+        n = _lugre_points(float(np.max(np.abs(xp))), f_st, s0)
+        tm, h = self.tm, self.h
+        if n > tm.size:                               # a finer grid for the bristle equation
+            h = math.pi / n
+            tm = (np.arange(n) + 0.5) * h
+            xp = slope(tm)
+        Ff = lugre_force_half_period(xp, h, self.w, f_st, s0, s1, vd, s2, a_st, v_st)
+        Fs = lp.spring(self.wave(Xr, self.tm))
+        H = [self._harm(Ff, tm, h, k) + self._harm(Fs, self.tm, self.h, k) for k in self.ks_h]
+        lam = H[0] / Xr[0]                            # stiffness + jω·damping at the fundamental
+        sig0 = lam.real - lp.spring_slope0
+        sig1 = lam.imag / self.w - s2
+        return sig0, sig1, [Hk - (lam.real + 1j * k * lam.imag) * Xk
+                            for k, Hk, Xk in zip(self.ks_h[1:], H[1:], Xr[1:])]
+
+    def flow(self, Xs, U):
+        """Receiver flows along the state waveforms, with the chamber mean pressures that give zero mean
+        flow into each chamber: (N_q1, N_q2, injections [(r_q1,k, r_q2,k)], mean pressure shifts [Pa]).
+
+        The states carry their harmonics from the loop; the jet-pipe deflections also carry the higher
+        harmonics (beyond K) of the quasi-static chain waveform, which a saturated, nearly square
+        deflection has (truncated to two harmonics, the flow gain at 50 Hz, 5 V came out 0.908
+        instead of the 0.947 of the full waveform of the sine sweep).
+        """
+        pt = self.pt
+        E = [np.exp(1j * k * self.tf) for k in self.ks_h]
+        dx = sum(np.outer(Xk, Ek) for Xk, Ek in zip(Xs, E)).real
+        xj = self.chain_wave(U, self.tf)
+        nf = self.tf.size
+        high = xj - sum(2.0 / nf * np.sum(xj * np.conj(Ek)) * Ek for Ek in E).real    # harmonics > K [m]
+        scale = np.array(self.lp.op.model.state_scale).ravel()
+        for i in self.jp:
+            dx[i] += high / scale[i]
+        X = pt.x0[:, None] + dx
+        Z = pt.z0[:, None] - pt.Kx @ dx
+        Uin = np.repeat(pt.u0[:, None], nf, axis=1)
+        slope = np.array([pt.Cq[0, pt.ip[0]], pt.Cq[1, pt.ip[1]]])     # ∂q_i/∂p_i (scaled p)
+        d = self.d_mean.copy()                         # warm start: the last balance evaluation's shifts
+        for _ in range(8):                             # Newton on the mean chamber pressures
+            Xd = X.copy()
+            Xd[pt.ip[0]] += d[0]
+            Xd[pt.ip[1]] += d[1]
+            q = np.vstack([np.asarray(o).ravel() for o in pt.flows(Xd, Z, Uin, pt.pvec, 0.0)])
+            step = -q.mean(axis=1) / slope
+            d = d + step
+            if np.all(np.abs(step) < 1e-10 * (1 + np.abs(d))):
+                break
+        self.d_mean = d
+        Q = [2.0 / nf * q @ np.conj(Ek) for Ek in E]
+        L = [pt.Cq @ Xk for Xk in Xs]
+        nq = Q[0] / L[0]
+        return nq[0], nq[1], [(Qk[0] - nq[0] * Lk[0], Qk[1] - nq[1] * Lk[1]) for Qk, Lk in zip(Q[1:], L[1:])], \
+            d * scale[list(pt.ip)]
+
+    # balance -----------------------------------------------------------------------------------
+    def phi(self, v):
+        """New descriptors from the loop at every harmonic with descriptors v, and the harmonics."""
+        self.evaluations += 1
+        mats = self.matrices(v)
+        sol = [self.solve(k, v, mats) for k in self.ks_h]
+        Xs = [s[0] for s in sol]
+        Ys = [s[1] for s in sol]
+        U = [Y["u"] for Y in Ys]
+        ks, rv = self.chain(U)
+        nq1, nq2, rq, dp = self.flow(Xs, U)
+        sig0, sig1, rf = self.forces([Y["x"] for Y in Ys], self.lp.f_const[0])
+        new = [sig0, sig1, ks, nq1, nq2]
+        for j in range(len(self.ks_h) - 1):
+            new += [rv[j], rf[j], rq[j][0], rq[j][1]]
+        return np.array(new, complex), dict(Y=Ys, dp=dp)
+
+
+def _pack(v, scale):
+    return np.concatenate([v.real, v.imag]) / np.concatenate([scale, scale])
+
+
+def _unpack(y, scale):
+    n = scale.size
+    return (y[:n] + 1j * y[n:]) * scale
+
+
+def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=30):
+    """Multi-harmonic balance at ω from the fundamental-only balance ``start`` (its σ₀', σ₁', k_s).
+
+    A damped fixed-point iteration on the descriptors (:class:`_MultiHarmonic`), then Powell's hybrid
+    method on their scaled residual if it has not settled.  Returns (outputs at ω, info, evaluations,
+    converged).
+    """
+    from scipy.optimize import root
+    mh = _MultiHarmonic(lp, ports, w, A, harmonics)
+    v = np.zeros(mh.size, complex)
+    v[:5] = [start[0], start[1], start[2], 1, 1]
+    new, info = mh.phi(v)
+    # scales: σ's by the rest values, gains by 1 (k_s by its start), injections by their element's fundamental
+    Y1 = info["Y"][0]
+    X1 = mh.solve(1, v, mh.matrices(v))[0]
+    sc = [lp.f_const[1], lp.f_const[2], max(abs(start[2]), 1e-3), 1, 1]
+    for _ in mh.ks_h[1:]:
+        sc += [abs(start[2] * Y1["u"]), abs((new[0] + lp.spring_slope0) * Y1["x"]) + 1e-12,
+               abs(ports.Cq[0] @ X1) + 1e-30, abs(ports.Cq[1] @ X1) + 1e-30]
+    scale = np.array(sc, float)
+    converged = False
+    for _ in range(max_iter):
+        if float(np.max(np.abs(new - v) / scale)) < tol:
+            converged, v = True, new
+            break
+        v = v + 0.5 * (new - v)
+        new, info = mh.phi(v)
+    if not converged:
+        def resid(y):
+            vv = _unpack(y, scale)
+            return _pack(mh.phi(vv)[0] - vv, scale)
+        sol = root(resid, _pack(v, scale), method="hybr", options={"xtol": tol * 1e-2})
+        if np.all(np.isfinite(sol.x)) and float(np.max(np.abs(resid(sol.x)))) < tol:
+            converged = True
+        v = _unpack(sol.x, scale)
+    _, info = mh.phi(v)
+    info.update(descriptors=v, evaluations=mh.evaluations)
+    return info["Y"][0], info, mh.evaluations, converged
+
+
 def _check_amplitude(amplitude_v, v_max=10.0):
     a = float(amplitude_v)
     if not (math.isfinite(a) and 0 < a <= v_max):
@@ -364,7 +662,7 @@ def _check_amplitude(amplitude_v, v_max=10.0):
 
 
 def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
-                        loop: str = "closed", model_options: dict | None = None) -> dict:
+                        loop: str = "closed", model_options: dict | None = None, harmonics: int = HARMONICS) -> dict:
     """Describing-function frequency response at set amplitude ``amplitude_v`` (see module docstring).
 
     Parameters
@@ -380,6 +678,10 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
         ``"closed"``: x_volt/V_set; ``"open"``: the in-loop open loop V_F/B / err (thesis's OL).
     model_options : dict, optional
         Structural options (the friction law must be the default LuGre law).
+    harmonics : int
+        Highest odd harmonic K of the balance where the PI output saturates (1: the fundamental only,
+        the earlier describing function; default 7).  Where the fundamental balance does not saturate
+        the PI output, the fundamental-only balance is kept.
 
     Returns
     -------
@@ -387,19 +689,42 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
         ``f_hz``, ``mag_db``, ``phase_deg`` (unwrapped) and ``response`` (complex) of the chosen loop;
         ``cl`` and ``ol`` (complex, both loops); ``amplitudes`` (per frequency: rod x_m, unsaturated PI
         output u_v, jet pipe x_jp_m, error_v), ``df`` (per frequency: friction stiffness/damping, spring
-        stiffness, saturation_gain of u alone, chain_gain of saturation and stop), ``iterations``,
-        ``converged``, ``amplitude_v``, ``loop``.
+        stiffness, saturation_gain of u alone, chain_gain and chain_phase_deg of saturation and stop,
+        flow_gain and flow_phase_deg of the receiver flows, chamber_mean_shift_pa, harmonics used),
+        ``iterations``, ``converged``, ``amplitude_v``, ``loop``.
     """
     if loop not in LOOPS:
         raise ValueError(f"loop '{loop}' is unknown; valid: {', '.join(LOOPS)}")
+    if not (isinstance(harmonics, (int, np.integer)) and harmonics % 2 == 1 and 1 <= harmonics <= 15):
+        raise ValueError(f"harmonics = {harmonics!r} is outside the valid range: an odd integer 1..15")
     f = np.atleast_1d(np.asarray(f_hz, float))
     if f.size == 0 or not np.all(np.isfinite(f)) or np.any(f <= 0) or np.any(f > 1e5):
         raise ValueError(f"f_hz = {f_hz!r} must be frequencies in (0, 1e5] Hz")
     lp = _loop(conditions, params, model_options)
     A = _check_amplitude(amplitude_v, lp.v_max)
     cl, ol, amps, dfs, its, conv = [], [], [], [], [], []
+    ports = None
     for fk in f:
-        Y, df, am, it, ok = _balance(lp, 2 * math.pi * fk, A)
+        w = 2 * math.pi * fk
+        Y, df, am, it, ok = _balance(lp, w, A)
+        df.update(chain_phase_deg=0.0, flow_gain=1.0, flow_phase_deg=0.0, chamber_mean_shift_pa=0.0, harmonics=1)
+        if harmonics > 1 and df["chain_gain"] < 1.0 - 1e-6:
+            # the PI output saturates: balance the odd harmonics up to K with the receiver-flow DF
+            ports = _ports(lp) if ports is None else ports
+            start = (df["friction_stiffness_n_per_m"] + df["spring_stiffness_n_per_m"],
+                     df["friction_damping_ns_per_m"] - lp.f_const[4], df["chain_gain"])
+            Yh, info, ev, okh = _balance_harmonics(lp, ports, w, A, start, harmonics)
+            v = info["descriptors"]
+            Y = {k: val / A for k, val in Yh.items()}
+            it, ok = it + ev, okh
+            kc = df["spring_stiffness_n_per_m"]
+            df.update(friction_stiffness_n_per_m=float(v[0].real) - kc, friction_damping_ns_per_m=float(v[1].real)
+                      + lp.f_const[4], chain_gain=float(abs(v[2])), chain_phase_deg=float(np.degrees(np.angle(v[2]))),
+                      flow_gain=float(abs(v[3])), flow_phase_deg=float(np.degrees(np.angle(v[3]))),
+                      chamber_mean_shift_pa=float(info["dp"][0]), harmonics=int(harmonics),
+                      saturation_gain=saturation_df(abs(Yh["u"]), lp.v_max))
+            am = {"x_m": float(abs(Yh["x"])), "u_v": float(abs(Yh["u"])), "x_jp_m": float(abs(Yh["x_jp"])),
+                  "error_v": float(abs(Yh["v_err"])), "u3_v": float(abs(info["Y"][1]["u"]))}
         cl.append(Y["x_volt"])
         ol.append(Y["v_fb"] / Y["v_err"])
         amps.append(am)
@@ -415,7 +740,7 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
 
 def describing_margins(amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
                        model_options: dict | None = None, f_min: float = 1.0, f_max: float = 2000.0,
-                       points: int = 120) -> dict:
+                       points: int = 120, harmonics: int = HARMONICS) -> dict:
     """Gain / phase margin, bandwidth and resonance peak of the DF response at one set amplitude.
 
     The margins come from the in-loop DF open loop (each frequency with its own balanced amplitudes),
@@ -436,7 +761,7 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     if not (isinstance(points, (int, np.integer)) and 8 <= points <= 5000):
         raise ValueError(f"points = {points!r} is outside the valid range 8..5000")
     f = np.logspace(math.log10(f_min), math.log10(f_max), int(points))
-    r = describing_response(f, amplitude_v, conditions, params, "closed", model_options)
+    r = describing_response(f, amplitude_v, conditions, params, "closed", model_options, harmonics)
     out = sampled_margins(f, r["ol"])
     out["bandwidth_hz"] = sampled_bandwidth(f, r["cl"])
     rel = 20 * np.log10(np.abs(r["cl"]) / abs(r["cl"][0]))

@@ -92,14 +92,7 @@ def test_describing_closed_loop_matches_the_sine_sweep(sweeps, amplitude):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("amplitude", [
-    0.02, 0.2,
-    pytest.param(5.0, marks=pytest.mark.xfail(strict=True, reason=(
-        "at the onset of PI saturation (10-15 Hz at 5 V) the error has a 34 % third harmonic and the "
-        "flow per unit jet-pipe deflection falls by ~25 % near full deflection under the accelerating "
-        "load (pressure-flow characteristic, not described by a static DF): the "
-        "in-loop OL = V_F/B / err, with |OL| ≈ 12 (21 dB) dividing by a small error, is off by 4.6 dB "
-        "at 10 Hz, while the closed loop agrees within 0.2 dB / 2°; from 20 Hz on both agree")))])
+@pytest.mark.parametrize("amplitude", AMPLITUDES)
 def test_describing_open_loop_matches_the_sine_sweep(sweeps, amplitude):
     db, deg = _gap(sweeps[amplitude]["ol"], _describing(amplitude)["ol"])
     assert np.max(np.abs(db)) < TOL_DB, dict(zip(FREQS, np.round(db, 2)))
