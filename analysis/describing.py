@@ -404,9 +404,45 @@ class _Ports:
     pvec: np.ndarray
     Kx: np.ndarray           # z − z0 = −Kx·(x − x0): the algebraic variables on the linear manifold
     flows: object            # CasADi map of the model's q1, q2 signals over _FLOW_POINTS samples
+    rows: list               # the state rows the flows depend on
+    constants: tuple = ()    # (x0, z0, u0, p) as CasADi DM, converted once
+
+
+def _flow_map(model, rows):
+    """The model's net chamber flows q1, q2 over _FLOW_POINTS samples: F(dX, x0, z, u, p) with dX the
+    deviations of the state ``rows`` the flows depend on (the other states at x0).  One CasADi call,
+    compiled once per model and machine (:func:`analysis.compiled.cached_function`; interpreted where no
+    compiler is found): it is most of the cost of a balance evaluation, and passing only the few rows
+    that vary keeps the numpy → CasADi conversion small."""
+    import hashlib
+
+    import casadi as ca
+
+    from . import compiled
+    f = model.signal_function(["q1", "q2"])
+    n = _FLOW_POINTS
+    nx = model.x.shape[0]
+    rows = [int(r) for r in rows]
+    parts = {"what": "describing receiver flows", "points": n, "rows": rows,
+             "function": hashlib.sha256(f.serialize().encode()).hexdigest()}
+
+    def build(extra):
+        dX = ca.MX.sym("dX", len(rows), n)
+        x0 = ca.MX.sym("x0", nx)
+        z = ca.MX.sym("z", model.z.shape[0])
+        u = ca.MX.sym("u", model.u.shape[0])
+        p = ca.MX.sym("p", model.p.shape[0])
+        E = ca.DM.zeros(nx, len(rows))
+        for j, r in enumerate(rows):
+            E[r, j] = 1.0
+        X = ca.repmat(x0, 1, n) + ca.mtimes(E, dX)
+        q = f.map(n)(X, ca.repmat(z, 1, n), ca.repmat(u, 1, n), p, 0.0)
+        return ca.Function("ehsa_df_flows", [dX, x0, z, u, p], [ca.vertcat(*q)], extra)
+    return compiled.cached_function(parts, build, name="df_flows")[0]
 
 
 def _ports(lp: _Loop) -> _Ports:
+    import casadi as ca
     op = lp.op
     m = op.model
     J = jacobians(op, ("q1", "q2") + _OUTPUTS)
@@ -429,10 +465,15 @@ def _ports(lp: _Loop) -> _Ports:
     Ku = np.linalg.solve(gz, J["g_u"][:, [iu]])
     bf = (J["f_u"][:, [iu]] - J["f_z"] @ Ku).ravel()
     dfo = (J["h_u"][:, [iu]] - J["h_z"] @ Ku).ravel()[2:]
-    flows = m.signal_function(["q1", "q2"]).map(_FLOW_POINTS)
+    if np.any(J["h_z"][:2] != 0):
+        raise ValueError("the receiver flows depend on the algebraic variables in this model; the "
+                         "receiver-flow describing function cannot be built")
+    rows = [int(k) for k in np.flatnonzero(np.any(J["h_x"][:2] != 0, axis=0))]
+    flows = _flow_map(m, rows)
     return _Ports(Cq=Cq, bq=bq, bf=bf, df_out=dfo, ip=ip, x0=np.asarray(op.x0, float).ravel(),
                   z0=np.asarray(op.z0, float).ravel(), u0=np.asarray(op.u0, float).ravel(),
-                  pvec=np.asarray(op.pvec, float).ravel(), Kx=Kx, flows=flows)
+                  pvec=np.asarray(op.pvec, float).ravel(), Kx=Kx, flows=flows, rows=rows,
+                  constants=tuple(ca.DM(np.asarray(a, float).ravel()) for a in (op.x0, op.z0, op.u0, op.pvec)))
 
 
 def _half_harmonics(y, tm, h):
@@ -467,6 +508,9 @@ class _MultiHarmonic:
         self.jp = [i for i, nm in enumerate(lp.op.model.state_names) if nm.startswith("x_jp")]
         self.evaluations = 0
         self.d_mean = np.zeros(2)                      # chamber mean-pressure shifts (scaled), warm start
+        self._ep = {k: np.exp(1j * k * self.tm) for k in self.ks_h}        # e^{jkθ} on the half period
+        self._em = {k: np.conj(e) for k, e in self._ep.items()}
+        self._ef = [np.exp(1j * k * self.tf) for k in self.ks_h]          # on the full period (flows)
 
     @property
     def size(self):
@@ -474,6 +518,8 @@ class _MultiHarmonic:
 
     def _harm(self, y, theta, h, k):
         """k-th harmonic of an odd-harmonic signal on the half-period midpoints."""
+        if theta is self.tm:
+            return 2.0 / math.pi * h * (y @ self._em[k])
         return 2.0 / math.pi * h * np.sum(y * np.exp(-1j * k * theta))
 
     # linear loop -------------------------------------------------------------------------------
@@ -509,6 +555,10 @@ class _MultiHarmonic:
 
     # elements ----------------------------------------------------------------------------------
     def wave(self, H, theta):
+        if theta is self.tm:
+            return sum(Hk * self._ep[k] for k, Hk in zip(self.ks_h, H)).real
+        if theta is self.tf:
+            return sum(Hk * e for Hk, e in zip(H, self._ef)).real
         return sum(Hk * np.exp(1j * k * theta) for k, Hk in zip(self.ks_h, H)).real
 
     def chain_wave(self, U, theta):
@@ -531,7 +581,7 @@ class _MultiHarmonic:
         _, s0, s1, vd, s2, a_st, v_st = lp.f_const
 
         def slope(theta):
-            return sum(1j * k * Xk * np.exp(1j * k * theta) for k, Xk in zip(self.ks_h, Xr)).real
+            return self.wave([1j * k * Xk for k, Xk in zip(self.ks_h, Xr)], theta)
         xp = slope(self.tm)
         n = _lugre_points(float(np.max(np.abs(xp))), f_st, s0)
         tm, h = self.tm, self.h
@@ -558,7 +608,7 @@ class _MultiHarmonic:
         instead of the 0.947 of the full waveform of the sine sweep).
         """
         pt = self.pt
-        E = [np.exp(1j * k * self.tf) for k in self.ks_h]
+        E = self._ef
         dx = sum(np.outer(Xk, Ek) for Xk, Ek in zip(Xs, E)).real
         xj = self.chain_wave(U, self.tf)
         nf = self.tf.size
@@ -566,19 +616,18 @@ class _MultiHarmonic:
         scale = np.array(self.lp.op.model.state_scale).ravel()
         for i in self.jp:
             dx[i] += high / scale[i]
-        X = pt.x0[:, None] + dx
-        Z = pt.z0[:, None] - pt.Kx @ dx
-        Uin = np.repeat(pt.u0[:, None], nf, axis=1)
+        ip = [pt.rows.index(i) for i in pt.ip]
+        dXr = dx[pt.rows]
         slope = np.array([pt.Cq[0, pt.ip[0]], pt.Cq[1, pt.ip[1]]])     # ∂q_i/∂p_i (scaled p)
         d = self.d_mean.copy()                         # warm start: the last balance evaluation's shifts
         for _ in range(8):                             # Newton on the mean chamber pressures
-            Xd = X.copy()
-            Xd[pt.ip[0]] += d[0]
-            Xd[pt.ip[1]] += d[1]
-            q = np.vstack([np.asarray(o).ravel() for o in pt.flows(Xd, Z, Uin, pt.pvec, 0.0)])
+            Xd = dXr.copy()
+            Xd[ip[0]] += d[0]
+            Xd[ip[1]] += d[1]
+            q = np.asarray(pt.flows(Xd, *pt.constants))
             step = -q.mean(axis=1) / slope
             d = d + step
-            if np.all(np.abs(step) < 1e-10 * (1 + np.abs(d))):
+            if np.all(np.abs(step) < 1e-8 * (1 + np.abs(d))):
                 break
         self.d_mean = d
         Q = [2.0 / nf * q @ np.conj(Ek) for Ek in E]
@@ -614,11 +663,38 @@ def _unpack(y, scale):
     return (y[:n] + 1j * y[n:]) * scale
 
 
-def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=30):
+def _anderson(g, y0, tol, max_iter, depth=6, beta=0.5):
+    """Anderson-accelerated damped fixed-point iteration y ← y + β·g(y) (type II, the last ``depth``
+    differences, least squares): (y, converged with max |g(y)| < tol).  Near the onset of saturation the
+    plain damped iteration needs 100–130 evaluations of the balance; this one needed 11–37."""
+    Ys, Gs = [], []
+    y = np.array(y0, float)
+    for _ in range(max_iter):
+        gy = g(y)
+        if not np.all(np.isfinite(gy)):
+            return y, False
+        if float(np.max(np.abs(gy))) < tol:
+            return y, True
+        Ys.append(y.copy())
+        Gs.append(gy)
+        if len(Ys) > depth + 1:
+            Ys.pop(0)
+            Gs.pop(0)
+        if len(Ys) > 1:
+            dG = np.diff(np.array(Gs), axis=0).T
+            dY = np.diff(np.array(Ys), axis=0).T
+            gam = np.linalg.lstsq(dG, gy, rcond=None)[0]
+            y = y + beta * gy - (dY + beta * dG) @ gam
+        else:
+            y = y + beta * gy
+    return y, False
+
+
+def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=80):
     """Multi-harmonic balance at ω from the fundamental-only balance ``start`` (its σ₀', σ₁', k_s).
 
-    A damped fixed-point iteration on the descriptors (:class:`_MultiHarmonic`), then Powell's hybrid
-    method on their scaled residual if it has not settled.  Returns (outputs at ω, info, evaluations,
+    An Anderson-accelerated fixed-point iteration on the descriptors (:class:`_MultiHarmonic`), then
+    Powell's hybrid method on their scaled residual if it has not settled.  Returns (outputs at ω, info, evaluations,
     converged).
     """
     from scipy.optimize import root
@@ -634,21 +710,16 @@ def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=30)
         sc += [abs(start[2] * Y1["u"]), abs((new[0] + lp.spring_slope0) * Y1["x"]) + 1e-12,
                abs(ports.Cq[0] @ X1) + 1e-30, abs(ports.Cq[1] @ X1) + 1e-30]
     scale = np.array(sc, float)
-    converged = False
-    for _ in range(max_iter):
-        if float(np.max(np.abs(new - v) / scale)) < tol:
-            converged, v = True, new
-            break
-        v = v + 0.5 * (new - v)
-        new, info = mh.phi(v)
+
+    def resid(y):
+        vv = _unpack(y, scale)
+        return _pack(mh.phi(vv)[0] - vv, scale)
+    y, converged = _anderson(resid, _pack(v, scale), tol, max_iter)
     if not converged:
-        def resid(y):
-            vv = _unpack(y, scale)
-            return _pack(mh.phi(vv)[0] - vv, scale)
-        sol = root(resid, _pack(v, scale), method="hybr", options={"xtol": tol * 1e-2})
+        sol = root(resid, y, method="hybr", options={"xtol": tol * 1e-2})
         if np.all(np.isfinite(sol.x)) and float(np.max(np.abs(resid(sol.x)))) < tol:
-            converged = True
-        v = _unpack(sol.x, scale)
+            converged, y = True, sol.x
+    v = _unpack(y, scale)
     _, info = mh.phi(v)
     info.update(descriptors=v, evaluations=mh.evaluations)
     return info["Y"][0], info, mh.evaluations, converged

@@ -149,3 +149,103 @@ def test_describing_margins_small_amplitude_close_to_rest():
     assert 5.0 < m["gain_margin_db"] < 6.0
     assert 52.0 < m["phase_margin_deg"] < 56.6
     assert m["all_converged"]
+
+
+# ------------------------------------------------------------------------------------------------
+# the odd-harmonic balance where the PI output saturates (harmonics > 1)
+# ------------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def balance_parts():
+    from analysis.describing import _loop, _ports
+    lp = _loop(None, None, None)
+    return lp, _ports(lp)
+
+
+def test_chain_harmonics_of_a_hard_saturation(balance_parts):
+    """Far into saturation (U = 100·v_max, stop out of reach) the chain output is a square wave of height
+    v_max: fundamental (4/π)·v_max, third harmonic −(1/3) of it; with U3 = 0 the injection is that third
+    harmonic and the gain is the saturation DF."""
+    import dataclasses
+
+    from analysis.describing import _MultiHarmonic
+    lp, pt = balance_parts
+    lp = dataclasses.replace(lp, x_lim=1.0)                 # no stop
+    mh = _MultiHarmonic(lp, pt, 2 * math.pi * 50, 5.0, 3)
+    U = 100 * lp.v_max
+    ks, r = mh.chain([U, 0.0])
+    assert ks.real == pytest.approx(saturation_df(U, lp.v_max), rel=1e-5)
+    assert abs(ks.imag) < 1e-9
+    assert r[0].real == pytest.approx(-(4 / math.pi) * lp.v_max / 3, rel=2e-3)
+    # a third harmonic in phase with the fundamental flattens u further: smaller gain, still real
+    ks3, _ = mh.chain([0.9 * lp.v_max, 0.3 * lp.v_max])
+    assert ks3.real < 1.0 and abs(ks3.imag) < 1e-9
+    # a quadrature third harmonic makes the gain complex (the phase lead the sine sweep shows at 5 V, 12 Hz)
+    ksq, _ = mh.chain([3 * lp.v_max, 1j * lp.v_max])
+    assert abs(ksq.imag) > 0.01
+
+
+def test_receiver_flow_describing_function_limits(balance_parts):
+    """Small deflection: the flow DF is the linear flow law (gain 1, no mean-pressure shift).  Deflection
+    at the stop with 1 MPa of load pressure: the mean chamber pressures are those of zero mean flow into
+    each chamber (mass conservation over a period; checked on an independent, finer grid), the same for
+    both chambers of the symmetric actuator, and the fundamental of the flow is the DF gain times the
+    linear flow."""
+    import casadi as ca
+
+    from analysis.describing import _MultiHarmonic
+    lp, pt = balance_parts
+    mh = _MultiHarmonic(lp, pt, 2 * math.pi * 50, 5.0, 3)
+    names = lp.op.model.state_names
+    scale = np.array(lp.op.model.state_scale).ravel()
+    X1 = np.zeros(len(names), complex)
+    X1[names.index("x_jp1")] = X1[names.index("x_jp2")] = 1e-8 / scale[names.index("x_jp1")]
+    X1[names.index("p1")] = 2e3 / scale[names.index("p1")] * 1j
+    X1[names.index("p2")] = -X1[names.index("p1")]
+    U = [1e-8 / lp.h0, 0.0]
+    nq1, nq2, _, dp = mh.flow([X1, 0 * X1], U)
+    assert abs(nq1 - 1) < 1e-3 and abs(nq2 - 1) < 1e-3
+    assert np.max(np.abs(dp)) < 10.0                          # Pa
+    # full deflection (the stop) with 1 MPa of load pressure in quadrature
+    big = 150.0
+    tf = np.arange(256) * 2 * math.pi / 256
+    c1 = 2 * np.mean(mh.chain_wave([big, 0.0], tf) * np.exp(-1j * tf))     # the deflection's fundamental
+    assert c1.real == pytest.approx(4 / math.pi * lp.x_lim, rel=0.05)      # ≈ a square wave at the stop
+    c3 = 2 * np.mean(mh.chain_wave([big, 0.0], tf) * np.exp(-3j * tf))
+    Xb, X3 = X1 * 0, X1 * 0
+    Xb[names.index("x_jp1")] = Xb[names.index("x_jp2")] = c1 / scale[names.index("x_jp1")]
+    X3[names.index("x_jp1")] = X3[names.index("x_jp2")] = c3 / scale[names.index("x_jp1")]
+    Xb[names.index("p1")] = 1e6j / scale[names.index("p1")]
+    Xb[names.index("p2")] = -Xb[names.index("p1")]
+    nq1, nq2, _, dp = mh.flow([Xb, X3], [big, 0.0])
+    assert dp[0] == pytest.approx(dp[1], rel=1e-6) and dp[0] > 3e5
+    # independently, on a 4× finer grid, one CasADi call per sample: zero mean flow at the returned mean
+    # pressure, and the fundamental equals the DF gain times the linear flow
+    f = lp.op.model.signal_function(["q1"])
+    th = np.arange(1024) * 2 * math.pi / 1024
+    xs = np.asarray(lp.op.x0, float).ravel()[:, None] + (np.outer(Xb, np.exp(1j * th))).real
+    xj = mh.chain_wave([big, 0.0], th)
+    for n in ("x_jp1", "x_jp2"):                  # the full chain waveform, as the flow DF uses it
+        xs[names.index(n)] = xj / scale[names.index(n)]
+    xs[names.index("p1")] += dp[0] / scale[names.index("p1")]
+    q = np.array([float(f(ca.DM(xs[:, k]), lp.op.z0, lp.op.u0, lp.op.pvec, 0.0)) for k in range(1024)])
+    Q1 = 2 * np.mean(q * np.exp(-1j * th))
+    assert abs(np.mean(q)) < 1e-3 * abs(Q1)
+    assert abs(nq1 * (pt.Cq[0] @ Xb) - Q1) < 2e-3 * abs(Q1)
+
+
+def test_harmonics_option():
+    """harmonics = 1 is the fundamental-only balance; where the PI output does not saturate (5 V at 5 Hz)
+    the default gives the same; where it does (5 V at 12 Hz) the odd harmonics change the in-loop open
+    loop by several dB (docs/linearisation.md §8: the sweep sides with the harmonics)."""
+    one = describing_response([5.0, 12.0], 5.0, harmonics=1)
+    many = describing_response([5.0, 12.0], 5.0)
+    assert many["df"][0]["harmonics"] == 1 and many["df"][1]["harmonics"] == 7
+    assert many["ol"][0] == one["ol"][0]
+    assert abs(20 * np.log10(abs(many["ol"][1] / one["ol"][1]))) > 3.0
+    assert many["df"][1]["chain_phase_deg"] > 10.0            # the chain's fundamental leads
+    assert 0.9 < many["df"][1]["flow_gain"] < 0.99
+    assert all(many["converged"])
+    for bad in (0, 2, 17, 3.0):
+        with pytest.raises(ValueError, match="harmonics"):
+            describing_response([10.0], 1.0, harmonics=bad)
