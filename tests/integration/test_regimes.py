@@ -99,6 +99,28 @@ def test_describing_open_loop_matches_the_sine_sweep(sweeps, amplitude):
     assert np.max(np.abs(deg)) < TOL_DEG, dict(zip(FREQS, np.round(deg, 1)))
 
 
+ONSET = (8.0, 10.0, 11.3, 12.0, 13.5, 15.0, 17.0)   # 5 V: the onset of PI saturation (10-15 Hz), fine grid
+
+
+@pytest.mark.slow
+def test_describing_follows_the_onset_of_saturation_at_5v():
+    """5 V on a fine grid across the onset of PI saturation, both loops within 1 dB / 10° of the sweep; the
+    fundamental-only balance (harmonics=1, the earlier DF) misses the in-loop open loop there by > 3 dB
+    (its 4.6 dB / 18.6° gap), so this test fails without the odd harmonics and the receiver-flow DF."""
+    from analysis.describing import describing_response
+    from analysis.frequency import frequency_response
+    nl = frequency_response(ONSET, 5.0, on_error="raise")
+    df = describing_response(ONSET, 5.0)
+    assert all(df["converged"])
+    for key in ("cl", "ol"):
+        db, deg = _gap(nl[key], df[key])
+        assert np.max(np.abs(db)) < TOL_DB, (key, dict(zip(ONSET, np.round(db, 2))))
+        assert np.max(np.abs(deg)) < TOL_DEG, (key, dict(zip(ONSET, np.round(deg, 1))))
+    one = describing_response(ONSET, 5.0, harmonics=1)
+    db1, _ = _gap(nl["ol"], one["ol"])
+    assert np.max(np.abs(db1)) > 3.0
+
+
 @pytest.mark.slow
 def test_linearisations_miss_the_sweep_where_the_describing_function_holds(sweeps):
     """The reason for the describing function: at 0.2 V the rest linearisation is 7.5 dB off the in-loop
@@ -116,10 +138,11 @@ def test_linearisations_miss_the_sweep_where_the_describing_function_holds(sweep
 
 def test_describing_fast_check():
     """Default-tier check (a few sine tests): 0.2 V at 50 Hz and at 300 Hz (PI output saturated), 5 V at
-    50 Hz (rate-limited) — closed and in-loop open loop within 1 dB / 10°."""
+    12 Hz (the onset of saturation, where the fundamental-only balance was 4.3 dB / 18.6° off the in-loop
+    open loop) and at 50 Hz (rate-limited) — closed and in-loop open loop within 1 dB / 10°."""
     from analysis.describing import describing_response
     from analysis.frequency import frequency_response
-    for a, fs in ((0.2, (50.0, 300.0)), (5.0, (50.0,))):
+    for a, fs in ((0.2, (50.0, 300.0)), (5.0, (12.0, 50.0))):
         nl = frequency_response(fs, a, on_error="raise")
         df = describing_response(fs, a)
         assert all(df["converged"])
