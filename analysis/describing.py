@@ -511,6 +511,7 @@ class _MultiHarmonic:
         self._ep = {k: np.exp(1j * k * self.tm) for k in self.ks_h}        # e^{jkθ} on the half period
         self._em = {k: np.conj(e) for k, e in self._ep.items()}
         self._ef = [np.exp(1j * k * self.tf) for k in self.ks_h]          # on the full period (flows)
+        self._fwd = None                               # coil + armature x_jp/V_com at k·ω over h0, k > K
 
     @property
     def size(self):
@@ -612,7 +613,11 @@ class _MultiHarmonic:
         dx = sum(np.outer(Xk, Ek) for Xk, Ek in zip(Xs, E)).real
         xj = self.chain_wave(U, self.tf)
         nf = self.tf.size
-        high = xj - sum(2.0 / nf * np.sum(xj * np.conj(Ek)) * Ek for Ek in E).real    # harmonics > K [m]
+        # harmonics > K of the deflection [m], each through the coil and armature dynamics (the chain is
+        # quasi-static; the coil's 1.5 kHz corner smooths a square V_com at a few hundred Hz)
+        spec = np.fft.rfft(xj)
+        spec[:self.ks_h[-1] + 1] = 0.0
+        high = np.fft.irfft(spec * self.forward_ratio(spec.size), nf)
         scale = np.array(self.lp.op.model.state_scale).ravel()
         for i in self.jp:
             dx[i] += high / scale[i]
@@ -635,6 +640,18 @@ class _MultiHarmonic:
         nq = Q[0] / L[0]
         return nq[0], nq[1], [(Qk[0] - nq[0] * Lk[0], Qk[1] - nq[1] * Lk[1]) for Qk, Lk in zip(Q[1:], L[1:])], \
             d * scale[list(pt.ip)]
+
+    def forward_ratio(self, n):
+        """x_jp/V_com of the linear model at k·ω (k = 0 … n−1) over its static value h0, for k > K (else 0)."""
+        if self._fwd is None or self._fwd.size != n:
+            lp = self.lp
+            r = np.zeros(n, complex)
+            s0, s1 = lp.f_const[1], lp.f_const[2]
+            for k in range(self.ks_h[-1] + 1, n):
+                Y = lp.response(k * self.w, s0, s1, 1.0)
+                r[k] = Y["x_jp"] / Y["v_com"] / lp.h0
+            self._fwd = r
+        return self._fwd
 
     # balance -----------------------------------------------------------------------------------
     def phi(self, v):
