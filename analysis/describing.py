@@ -382,6 +382,7 @@ def _balance(lp: _Loop, w, A, tol=1e-5, max_iter=60):
 #: samples of the half period (chain, spring) and of the full period (receiver flows) for the waveforms
 _HALF_POINTS = 2000
 _FLOW_POINTS = 256
+_CHAIN_POINTS = 512          # a multiple of _FLOW_POINTS
 
 
 @dataclasses.dataclass
@@ -511,7 +512,9 @@ class _MultiHarmonic:
         self._ep = {k: np.exp(1j * k * self.tm) for k in self.ks_h}        # e^{jkθ} on the half period
         self._em = {k: np.conj(e) for k, e in self._ep.items()}
         self._ef = [np.exp(1j * k * self.tf) for k in self.ks_h]          # on the full period (flows)
-        self._fwd = None                               # coil + armature x_jp/V_com at k·ω over h0, k > K
+        self._fwd = None                               # coil + armature x_jp/V_com at k·ω over h0
+        self.tc = np.arange(_CHAIN_POINTS) * (2 * math.pi / _CHAIN_POINTS)  # full period (chain)
+        self._chain_memo = None
 
     @property
     def size(self):
@@ -562,19 +565,46 @@ class _MultiHarmonic:
             return sum(Hk * e for Hk, e in zip(H, self._ef)).real
         return sum(Hk * np.exp(1j * k * theta) for k, Hk in zip(self.ks_h, H)).real
 
-    def chain_wave(self, U, theta):
-        """Quasi-static jet-pipe deflection [m] of the chain for u = Re Σ U_k·e^{jkθ}."""
+    def stop(self, x_free):
+        """Jet-pipe deflection [m] for the free deflection ``x_free`` [m]: the travel stop (static balance of
+        the stop spring against the net armature stiffness)."""
         lp = self.lp
-        xf = lp.h0 * np.clip(self.wave(U, theta), -lp.v_max, lp.v_max)
-        a = np.abs(xf)
-        return np.where(a > lp.x_lim, lp.x_lim + lp.k_net * (a - lp.x_lim) / (lp.k_net + lp.k_stop), a) * np.sign(xf)
+        a = np.abs(x_free)
+        return np.where(a > lp.x_lim, lp.x_lim + lp.k_net * (a - lp.x_lim) / (lp.k_net + lp.k_stop), a) * np.sign(x_free)
+
+    def chain_wave(self, U, theta):
+        """Quasi-static jet-pipe deflection [m] of the chain for u = Re Σ U_k·e^{jkθ} (the low-frequency
+        limit of :meth:`chain_deflection`)."""
+        lp = self.lp
+        return self.stop(lp.h0 * np.clip(self.wave(U, theta), -lp.v_max, lp.v_max))
+
+    def chain_deflection(self, U):
+        """Jet-pipe deflection [m] over one period (``_CHAIN_POINTS`` samples) and its spectrum (numpy rfft):
+        u → clip ±v_max → coil and armature (the linear model's x_jp/V_com at each harmonic k·ω) → stop.
+
+        The clip acts on the PI output and the stop on the deflection, with the coil (1.5 kHz corner)
+        between them: at a few hundred Hz it rounds the clipped square wave before it reaches the stop
+        (quasi-static, the chain gain at 0.2 V, 444 Hz came out 0.819 against the 0.833 of the sine
+        sweep).  Memoised for the last U (the chain and the flows of one evaluation share it)."""
+        key = tuple(complex(u) for u in U)
+        if self._chain_memo is not None and self._chain_memo[0] == key:
+            return self._chain_memo[1]
+        lp = self.lp
+        c = np.clip(self.wave(U, self.tc), -lp.v_max, lp.v_max)
+        xj = self.stop(lp.h0 * np.fft.irfft(np.fft.rfft(c) * self.forward_ratio(), self.tc.size))
+        out = (xj, np.fft.rfft(xj))
+        self._chain_memo = (key, out)
+        return out
 
     def chain(self, U):
-        """(k_s, injections r_v,k): the chain's equivalent PI output x_jp/h0 against u."""
-        ve = self.chain_wave(U, self.tm) / self.lp.h0
-        Hs = [self._harm(ve, self.tm, self.h, k) for k in self.ks_h]
-        ks = Hs[0] / U[0]
-        return ks, [Hk - ks * Uk for Hk, Uk in zip(Hs[1:], U[1:])]
+        """(k_s, injections r_v,k): the chain's deflection referred back to an equivalent PI output
+        (each harmonic divided by the linear x_jp/V_com at k·ω), against u."""
+        _, S = self.chain_deflection(U)
+        R = self.forward_ratio()
+        nc = self.tc.size
+        ve = [2.0 * S[k] / nc / (self.lp.h0 * R[k]) for k in self.ks_h]
+        ks = ve[0] / U[0]
+        return ks, [vk - ks * Uk for vk, Uk in zip(ve[1:], U[1:])]
 
     def forces(self, Xr, f_st):
         """(σ₀', σ₁', injections r_F,k) of the seal friction + spring cage for x = Re Σ X_k·e^{jkθ}."""
@@ -611,13 +641,11 @@ class _MultiHarmonic:
         pt = self.pt
         E = self._ef
         dx = sum(np.outer(Xk, Ek) for Xk, Ek in zip(Xs, E)).real
-        xj = self.chain_wave(U, self.tf)
         nf = self.tf.size
-        # harmonics > K of the deflection [m], each through the coil and armature dynamics (the chain is
-        # quasi-static; the coil's 1.5 kHz corner smooths a square V_com at a few hundred Hz)
-        spec = np.fft.rfft(xj)
+        # harmonics > K of the deflection [m] (the chain's, on its finer grid, sampled on the flow grid)
+        spec = self.chain_deflection(U)[1].copy()
         spec[:self.ks_h[-1] + 1] = 0.0
-        high = np.fft.irfft(spec * self.forward_ratio(spec.size), nf)
+        high = np.fft.irfft(spec, self.tc.size)[::self.tc.size // nf]
         scale = np.array(self.lp.op.model.state_scale).ravel()
         for i in self.jp:
             dx[i] += high / scale[i]
@@ -641,13 +669,14 @@ class _MultiHarmonic:
         return nq[0], nq[1], [(Qk[0] - nq[0] * Lk[0], Qk[1] - nq[1] * Lk[1]) for Qk, Lk in zip(Q[1:], L[1:])], \
             d * scale[list(pt.ip)]
 
-    def forward_ratio(self, n):
-        """x_jp/V_com of the linear model at k·ω (k = 0 … n−1) over its static value h0, for k > K (else 0)."""
-        if self._fwd is None or self._fwd.size != n:
+    def forward_ratio(self):
+        """x_jp/V_com of the linear model at k·ω (k = 0 … _CHAIN_POINTS/2) over its static value h0."""
+        if self._fwd is None:
             lp = self.lp
-            r = np.zeros(n, complex)
+            n = self.tc.size // 2 + 1
+            r = np.ones(n, complex)
             s0, s1 = lp.f_const[1], lp.f_const[2]
-            for k in range(self.ks_h[-1] + 1, n):
+            for k in range(1, n):
                 Y = lp.response(k * self.w, s0, s1, 1.0)
                 r[k] = Y["x_jp"] / Y["v_com"] / lp.h0
             self._fwd = r

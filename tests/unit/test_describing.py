@@ -195,7 +195,9 @@ def test_receiver_flow_describing_function_limits(balance_parts):
 
     from analysis.describing import _MultiHarmonic
     lp, pt = balance_parts
-    mh = _MultiHarmonic(lp, pt, 2 * math.pi * 50, 5.0, 3)
+    # at 0.5 Hz the coil and armature pass every harmonic of the flow grid unchanged (the chain is
+    # quasi-static), so the independent check below can build the deflection from chain_wave
+    mh = _MultiHarmonic(lp, pt, 2 * math.pi * 0.5, 5.0, 3)
     names = lp.op.model.state_names
     scale = np.array(lp.op.model.state_scale).ravel()
     X1 = np.zeros(len(names), complex)
