@@ -670,16 +670,18 @@ class _MultiHarmonic:
             d * scale[list(pt.ip)]
 
     def forward_ratio(self):
-        """x_jp/V_com of the linear model at k·ω (k = 0 … _CHAIN_POINTS/2) over its static value h0."""
+        """x_jp/V_com of the linear model at k·ω (k = 0 … _CHAIN_POINTS/2) over its static value h0
+        (the rest loop; one batched solve for all harmonics)."""
         if self._fwd is None:
             lp = self.lp
+            Am, B, C, D = lp._matrices((0.0,) * len(lp._SUBST))
             n = self.tc.size // 2 + 1
-            r = np.ones(n, complex)
-            s0, s1 = lp.f_const[1], lp.f_const[2]
-            for k in range(1, n):
-                Y = lp.response(k * self.w, s0, s1, 1.0)
-                r[k] = Y["x_jp"] / Y["v_com"] / lp.h0
-            self._fwd = r
+            wk = self.w * np.arange(1, n)
+            M = 1j * wk[:, None, None] * np.eye(Am.shape[0])[None] - Am[None]
+            X = np.linalg.solve(M, np.broadcast_to(B, (wk.size,) + B.shape))[..., 0]
+            Y = X @ C.T + D.ravel()[None]
+            i_jp, i_com = _OUTPUTS.index("x_jp"), _OUTPUTS.index("v_com")
+            self._fwd = np.concatenate([[1.0], Y[:, i_jp] / Y[:, i_com] / lp.h0])
         return self._fwd
 
     # balance -----------------------------------------------------------------------------------
