@@ -15,9 +15,9 @@ linearisation at the centred operating point (:mod:`analysis.linearise`, rest re
 * **Spring cage** (the collar's clearance ±c_cage, then the preload F_spring0 and the rate K_spring):
   the DF of the static spring law on the same X (:func:`static_df`), less its rest slope, added to σ₀.
 * **PI output saturation** ±v_max **and jet-pipe travel stop** at x_lim = k_jp_sat·x_jp_max: described
-  together, as one quasi-static chain u → sat → x_jp → stop (:func:`jet_pipe_chain_df`; the ideal
-  saturation alone is :func:`saturation_df`), on the amplitude of the unsaturated PI output
-  u = K_p·e + I, and entered as K_p → N·K_p, K_i → N·K_i (so the fundamental of x_jp is N times the
+  (in the fundamental-only balance) together, as one quasi-static chain u → sat → x_jp → stop
+  (:func:`jet_pipe_chain_df`; the ideal saturation alone is :func:`saturation_df`), on the amplitude
+  of the unsaturated PI output u = K_p·e + I, and entered as K_p → N·K_p, K_i → N·K_i (so the fundamental of x_jp is N times the
   linear one).  In series the two must be described as one element: a saturated u drives the armature
   with a square wave whose flat top can stay below the stop while its fundamental (4/π larger) would
   pass it.  The conditional integration of the anti-windup is not described (its effect on the
@@ -31,12 +31,33 @@ them (:meth:`_Loop.prepare` checks this).  The open loop reported is the in-loop
 thesis's ``rf_ana``, V_F/B/err from the same balanced closed loop (§4.2.1); compare it with the nonlinear
 sine sweep of :func:`analysis.frequency.response_point` in ``"closed"`` mode.
 
-Not described (linear at the centred point): the receiver flow and orifice laws (their pressure–flow
-characteristic under load is the main residual at the onset of saturation, docs/linearisation.md §8),
-the end stops, the bulk modulus.  Harmonics are ignored, as in every DF analysis; where the balance has
-several solutions (a jump resonance) the one reached from the small-signal start is returned and
-``converged`` says whether the iteration settled.  Verified against the nonlinear sine sweep at 0.02,
-0.2 and 5 V (tests/integration/test_regimes.py; docs/linearisation.md §8).
+**Where the PI output saturates** (``harmonics`` > 1, default 7) the fundamental-only balance above is
+the start of an odd-harmonic balance (:class:`_MultiHarmonic`; harmonic balance with the elements
+evaluated on their time waveforms over one period and Fourier-analysed):
+
+* the loop at ω carries complex quasi-linear gains: friction + cage (σ₀', σ₁' as above), the chain
+  gain k_s (complex: a third harmonic in the error shifts the fundamental of the clipped output) and
+  the **receiver-flow DF** N_q1, N_q2, complex factors on the linear net chamber flows;
+* at 3ω, 5ω, … Kω the same gains plus injections, each element's k-th harmonic less its gain times its
+  input's k-th harmonic: at the PI output (through the set point), on the rod (a force), into each
+  chamber (a flow).  At a solution the waveforms are consistent to harmonic K whatever the split;
+* the **chain with its dynamics**: u → clip ±v_max → coil and armature (the linear model's x_jp/V_com at
+  each harmonic) → travel stop, referred back to an equivalent PI output;
+* the **receiver flows** are the model's own q1, q2 (momentum receiver law, both jet pipes) evaluated
+  along the state waveforms of the loop plus the higher harmonics (> K) of the deflection, two inputs
+  and more (deflection, chamber pressure, nozzle pressure) each at its own amplitude and phase; the
+  chamber mean pressures are unknowns too, set by zero mean flow into each chamber over a period (at
+  5 V the mean chamber pressure rises by ≈ 1 MPa);
+* the balance is an Anderson-accelerated fixed point on these descriptors (Powell's hybrid method as
+  the fallback).  At 5 V, 12 Hz it gives k_s = 0.245∠17.5° and N_q = 0.945, as measured in the sine
+  sweep's own signals (0.255∠18.2°, 0.951); the fundamental-only balance had 0.266∠0° and 1.
+
+Not described: the end stops, the bulk modulus and the seal friction level at the shifted mean chamber
+pressure (linear at the centred point); the even harmonics (the waveforms are taken half-wave
+symmetric).  Where the balance has several solutions (a jump resonance) the one reached from the
+small-signal start is returned and ``converged`` says whether the iteration settled.  Verified against
+the nonlinear sine sweep at 0.02, 0.2 and 5 V (tests/integration/test_regimes.py; docs/linearisation.md
+§8).
 """
 from __future__ import annotations
 
@@ -570,7 +591,8 @@ class _MultiHarmonic:
         the stop spring against the net armature stiffness)."""
         lp = self.lp
         a = np.abs(x_free)
-        return np.where(a > lp.x_lim, lp.x_lim + lp.k_net * (a - lp.x_lim) / (lp.k_net + lp.k_stop), a) * np.sign(x_free)
+        over = lp.x_lim + lp.k_net * (a - lp.x_lim) / (lp.k_net + lp.k_stop)
+        return np.where(a > lp.x_lim, over, a) * np.sign(x_free)
 
     def chain_wave(self, U, theta):
         """Quasi-static jet-pipe deflection [m] of the chain for u = Re Σ U_k·e^{jkθ} (the low-frequency
