@@ -79,6 +79,9 @@ __all__ = ["saturation_df", "jet_pipe_chain_df", "coulomb_df", "lugre_df", "stat
 LOOPS = ("closed", "open")
 #: default highest odd harmonic of the balance where the PI output saturates (describing_response)
 HARMONICS = 7
+#: the odd-harmonic balance runs where the fundamental-only balance has the PI output amplitude above this
+#: fraction of the nearer limit (the ±v_max clip or the voltage x_lim/h0 that reaches the travel stop)
+ONSET_FRACTION = 0.5
 _OUTPUTS = ("x", "v_com", "x_jp", "x_volt", "v_fb", "v_err")
 
 
@@ -820,9 +823,10 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
     model_options : dict, optional
         Structural options (the friction law must be the default LuGre law).
     harmonics : int
-        Highest odd harmonic K of the balance where the PI output saturates (1: the fundamental only,
-        the earlier describing function; default 7).  Where the fundamental balance does not saturate
-        the PI output, the fundamental-only balance is kept.
+        Highest odd harmonic K of the balance near and past the saturation of the PI output (1: the
+        fundamental only, the earlier describing function; default 7).  Where the fundamental balance
+        keeps the PI output below ``ONSET_FRACTION`` of its nearer limit (clip or stop), the
+        fundamental-only balance is kept.
 
     Returns
     -------
@@ -849,8 +853,10 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
         w = 2 * math.pi * fk
         Y, df, am, it, ok = _balance(lp, w, A)
         df.update(chain_phase_deg=0.0, flow_gain=1.0, flow_phase_deg=0.0, chamber_mean_shift_pa=0.0, harmonics=1)
-        if harmonics > 1 and df["chain_gain"] < 1.0 - 1e-6:
-            # the PI output saturates: balance the odd harmonics up to K with the receiver-flow DF
+        if harmonics > 1 and am["u_v"] > ONSET_FRACTION * min(lp.v_max, lp.x_lim / lp.h0):
+            # near or past the clip or the stop: balance the odd harmonics up to K with the receiver-flow DF
+            # (the harmonics of the error raise the peak of u above its fundamental: at 5 V the sweep
+            # saturates from 8.8 Hz, the fundamental-only balance from 9.2 Hz)
             ports = _ports(lp) if ports is None else ports
             start = (df["friction_stiffness_n_per_m"] + df["spring_stiffness_n_per_m"],
                      df["friction_damping_ns_per_m"] - lp.f_const[4], df["chain_gain"])

@@ -99,7 +99,7 @@ def test_describing_open_loop_matches_the_sine_sweep(sweeps, amplitude):
     assert np.max(np.abs(deg)) < TOL_DEG, dict(zip(FREQS, np.round(deg, 1)))
 
 
-ONSET = (8.0, 10.0, 11.3, 12.0, 13.5, 15.0, 17.0)   # 5 V: the onset of PI saturation (10-15 Hz), fine grid
+ONSET = (8.0, 8.8, 9.2, 10.0, 11.3, 12.0, 13.5, 15.0, 17.0)   # 5 V: the onset of PI saturation, fine grid
 
 
 @pytest.mark.slow
@@ -196,10 +196,11 @@ def test_cli_bode_regimes(tmp_path, capsys):
         elif regime == "sliding":
             assert d["amplitude"] is None and d["phase_margin_deg"] == pytest.approx(49.4, abs=0.1)
         else:
-            # DF at 0.2 V: GM 8.4 dB, PM 61.2° (nonlinear sweep: 8.43 dB, 61.9°)
+            # DF at 0.2 V: GM 8.47 dB, PM 62.25° (nonlinear sweep: 8.43 dB, 61.9°; the fundamental-only DF
+            # had 8.38 dB, 61.2°)
             assert d["amplitude"] == 0.2
-            assert d["gain_margin_db"] == pytest.approx(8.4, abs=0.15)
-            assert d["phase_margin_deg"] == pytest.approx(61.2, abs=0.5)
+            assert d["gain_margin_db"] == pytest.approx(8.47, abs=0.15)
+            assert d["phase_margin_deg"] == pytest.approx(62.25, abs=0.5)
             assert d["describing"]["n_not_converged"] == 0
     for bad in (["--amplitude", "0.2"], ["--regime", "describing", "--amplitude", "0"],
                 ["--regime", "describing", "--loop", "jet-pipe"], ["--regime", "describing", "--x-set", "1"],

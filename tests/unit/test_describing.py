@@ -237,11 +237,12 @@ def test_receiver_flow_describing_function_limits(balance_parts):
 
 
 def test_harmonics_option():
-    """harmonics = 1 is the fundamental-only balance; where the PI output does not saturate (5 V at 5 Hz)
-    the default gives the same; where it does (5 V at 12 Hz) the odd harmonics change the in-loop open
-    loop by several dB (docs/linearisation.md §8: the sweep sides with the harmonics)."""
-    one = describing_response([5.0, 12.0], 5.0, harmonics=1)
-    many = describing_response([5.0, 12.0], 5.0)
+    """harmonics = 1 is the fundamental-only balance; where the PI output stays below half its nearer limit
+    (5 V at 3 Hz: 2.6 V against the 7.2 V that reach the stop) the default gives the same; where it
+    saturates (5 V at 12 Hz) the odd harmonics change the in-loop open loop by several dB
+    (docs/linearisation.md §8: the sweep sides with the harmonics)."""
+    one = describing_response([3.0, 12.0], 5.0, harmonics=1)
+    many = describing_response([3.0, 12.0], 5.0)
     assert many["df"][0]["harmonics"] == 1 and many["df"][1]["harmonics"] == 7
     assert many["ol"][0] == one["ol"][0]
     assert abs(20 * np.log10(abs(many["ol"][1] / one["ol"][1]))) > 3.0
