@@ -252,3 +252,18 @@ def test_harmonics_option():
     for bad in (0, 2, 17, 3.0):
         with pytest.raises(ValueError, match="harmonics"):
             describing_response([10.0], 1.0, harmonics=bad)
+
+
+def test_compiled_and_interpreted_flow_maps_agree(balance_parts, monkeypatch):
+    """The receiver-flow map of the balance is compiled where a compiler is found; EHSA_COMPILE=0 gives the
+    interpreted one, which must give the same flows."""
+    from analysis.describing import _FLOW_POINTS, _flow_map
+    lp, pt = balance_parts
+    rng = np.random.default_rng(1)
+    dX = 0.05 * rng.standard_normal((len(pt.rows), _FLOW_POINTS))
+    q_default = np.asarray(pt.flows(dX, *pt.constants))
+    monkeypatch.setenv("EHSA_COMPILE", "0")
+    interpreted = _flow_map(lp.op.model, pt.rows)
+    q_interp = np.asarray(interpreted(dX, *pt.constants))
+    assert q_interp.shape == (2, _FLOW_POINTS)
+    assert np.max(np.abs(q_default - q_interp)) <= 1e-12 * np.max(np.abs(q_interp))
