@@ -847,6 +847,10 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
         raise ValueError(f"f_hz = {f_hz!r} must be frequencies in (0, 1e5] Hz")
     lp = _loop(conditions, params, model_options)
     A = _check_amplitude(amplitude_v, lp.v_max)
+    if harmonics > 1 and lp.op.model.receiver_model != "momentum":
+        raise ValueError(f"harmonics = {harmonics} needs the momentum receiver model (receiver_model "
+                         f"'{lp.op.model.receiver_model}' has algebraic receiver pressures, which the "
+                         f"receiver-flow describing function does not follow); use harmonics = 1 with it")
     cl, ol, amps, dfs, its, conv = [], [], [], [], [], []
     ports = None
     for fk in f:

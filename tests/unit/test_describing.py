@@ -267,3 +267,10 @@ def test_compiled_and_interpreted_flow_maps_agree(balance_parts, monkeypatch):
     q_interp = np.asarray(interpreted(dX, *pt.constants))
     assert q_interp.shape == (2, _FLOW_POINTS)
     assert np.max(np.abs(q_default - q_interp)) <= 1e-12 * np.max(np.abs(q_interp))
+
+
+def test_bridge_receiver_model_needs_the_fundamental_only_balance():
+    with pytest.raises(ValueError, match="harmonics = 7 needs the momentum receiver model"):
+        describing_response([50.0], 5.0, model_options={"receiver_model": "bridge"})
+    r = describing_response([50.0], 5.0, model_options={"receiver_model": "bridge"}, harmonics=1)
+    assert r["converged"][0] and r["df"][0]["harmonics"] == 1
