@@ -17,10 +17,10 @@ linearisation at the centred operating point (:mod:`analysis.linearise`, rest re
 * **PI output saturation** ±v_max **and jet-pipe travel stop** at x_lim = k_jp_sat·x_jp_max: described
   (in the fundamental-only balance) together, as one quasi-static chain u → sat → x_jp → stop
   (:func:`jet_pipe_chain_df`; the ideal saturation alone is :func:`saturation_df`), on the amplitude
-  of the unsaturated PI output u = K_p·e + I, and entered as K_p → N·K_p, K_i → N·K_i (so the fundamental of x_jp is N times the
-  linear one).  In series the two must be described as one element: a saturated u drives the armature
-  with a square wave whose flat top can stay below the stop while its fundamental (4/π larger) would
-  pass it.  The conditional integration of the anti-windup is not described (its effect on the
+  of the unsaturated PI output u = K_p·e + I, and entered as K_p → N·K_p, K_i → N·K_i (so the
+  fundamental of x_jp is N times the linear one).  In series the two must be described as one
+  element: a saturated u drives the armature with a square wave whose flat top can stay below the stop
+  while its fundamental (4/π larger) would pass it.  The conditional integration of the anti-windup is not described (its effect on the
   fundamental is small above the PI corner K_i/K_p, 0.006 Hz), nor the stop's contact damper.
 
 The amplitudes (X at the rod, |u| at the PI) depend on the DFs: at each frequency they are found by a
@@ -31,8 +31,10 @@ them (:meth:`_Loop.prepare` checks this).  The open loop reported is the in-loop
 thesis's ``rf_ana``, V_F/B/err from the same balanced closed loop (§4.2.1); compare it with the nonlinear
 sine sweep of :func:`analysis.frequency.response_point` in ``"closed"`` mode.
 
-**Where the PI output saturates** (``harmonics`` > 1, default 7) the fundamental-only balance above is
-the start of an odd-harmonic balance (:class:`_MultiHarmonic`; harmonic balance with the elements
+**Near and past the saturation of the PI output** (``harmonics`` > 1, default 7; where the
+fundamental-only balance has the PI output above ``ONSET_FRACTION`` = ½ of its nearer limit, the clip or
+the voltage that reaches the stop) the fundamental-only balance above is the start of an odd-harmonic
+balance (:class:`_MultiHarmonic`; harmonic balance with the elements
 evaluated on their time waveforms over one period and Fourier-analysed):
 
 * the loop at ω carries complex quasi-linear gains: friction + cage (σ₀', σ₁' as above), the chain
@@ -73,8 +75,8 @@ from ehsa_sym.parameters import ParameterSet
 from .linearise import jacobians, operating_point
 from .simulation import Conditions
 
-__all__ = ["saturation_df", "jet_pipe_chain_df", "coulomb_df", "lugre_df", "static_df", "describing_response",
-           "describing_margins", "LOOPS"]
+__all__ = ["saturation_df", "jet_pipe_chain_df", "coulomb_df", "lugre_df", "lugre_force_half_period", "static_df",
+           "describing_response", "describing_margins", "LOOPS", "HARMONICS", "ONSET_FRACTION"]
 
 LOOPS = ("closed", "open")
 #: default highest odd harmonic of the balance where the PI output saturates (describing_response)
