@@ -20,8 +20,9 @@ linearisation at the centred operating point (:mod:`analysis.linearise`, rest re
   of the unsaturated PI output u = K_p·e + I, and entered as K_p → N·K_p, K_i → N·K_i (so the
   fundamental of x_jp is N times the linear one).  In series the two must be described as one
   element: a saturated u drives the armature with a square wave whose flat top can stay below the stop
-  while its fundamental (4/π larger) would pass it.  The conditional integration of the anti-windup is not described (its effect on the
-  fundamental is small above the PI corner K_i/K_p, 0.006 Hz), nor the stop's contact damper.
+  while its fundamental (4/π larger) would pass it.  The conditional integration of the anti-windup
+  is not described (its effect on the fundamental is small above the PI corner K_i/K_p, 0.006 Hz),
+  nor the stop's contact damper.
 
 The amplitudes (X at the rod, |u| at the PI) depend on the DFs: at each frequency they are found by a
 damped fixed-point iteration, with Powell's hybrid method where it cycles (harmonic balance: the
