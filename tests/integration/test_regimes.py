@@ -92,18 +92,33 @@ def test_describing_closed_loop_matches_the_sine_sweep(sweeps, amplitude):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("amplitude", [
-    0.02, 0.2,
-    pytest.param(5.0, marks=pytest.mark.xfail(strict=True, reason=(
-        "at the onset of PI saturation (10-15 Hz at 5 V) the error has a 34 % third harmonic and the "
-        "flow per unit jet-pipe deflection falls by ~25 % near full deflection under the accelerating "
-        "load (pressure-flow characteristic, not described by a static DF): the "
-        "in-loop OL = V_F/B / err, with |OL| ≈ 12 (21 dB) dividing by a small error, is off by 4.6 dB "
-        "at 10 Hz, while the closed loop agrees within 0.2 dB / 2°; from 20 Hz on both agree")))])
+@pytest.mark.parametrize("amplitude", AMPLITUDES)
 def test_describing_open_loop_matches_the_sine_sweep(sweeps, amplitude):
     db, deg = _gap(sweeps[amplitude]["ol"], _describing(amplitude)["ol"])
     assert np.max(np.abs(db)) < TOL_DB, dict(zip(FREQS, np.round(db, 2)))
     assert np.max(np.abs(deg)) < TOL_DEG, dict(zip(FREQS, np.round(deg, 1)))
+
+
+ONSET = (8.0, 8.8, 9.2, 10.0, 11.3, 12.0, 13.5, 15.0, 17.0)   # 5 V: the onset of PI saturation, fine grid
+
+
+@pytest.mark.slow
+def test_describing_follows_the_onset_of_saturation_at_5v():
+    """5 V on a fine grid across the onset of PI saturation, both loops within 1 dB / 10° of the sweep; the
+    fundamental-only balance (harmonics=1, the earlier DF) misses the in-loop open loop there by > 3 dB
+    (its 4.6 dB / 18.6° gap), so this test fails without the odd harmonics and the receiver-flow DF."""
+    from analysis.describing import describing_response
+    from analysis.frequency import frequency_response
+    nl = frequency_response(ONSET, 5.0, on_error="raise")
+    df = describing_response(ONSET, 5.0)
+    assert all(df["converged"])
+    for key in ("cl", "ol"):
+        db, deg = _gap(nl[key], df[key])
+        assert np.max(np.abs(db)) < TOL_DB, (key, dict(zip(ONSET, np.round(db, 2))))
+        assert np.max(np.abs(deg)) < TOL_DEG, (key, dict(zip(ONSET, np.round(deg, 1))))
+    one = describing_response(ONSET, 5.0, harmonics=1)
+    db1, _ = _gap(nl["ol"], one["ol"])
+    assert np.max(np.abs(db1)) > 3.0
 
 
 @pytest.mark.slow
@@ -123,10 +138,11 @@ def test_linearisations_miss_the_sweep_where_the_describing_function_holds(sweep
 
 def test_describing_fast_check():
     """Default-tier check (a few sine tests): 0.2 V at 50 Hz and at 300 Hz (PI output saturated), 5 V at
-    50 Hz (rate-limited) — closed and in-loop open loop within 1 dB / 10°."""
+    12 Hz (the onset of saturation, where the fundamental-only balance was 4.3 dB / 18.6° off the in-loop
+    open loop) and at 50 Hz (rate-limited) — closed and in-loop open loop within 1 dB / 10°."""
     from analysis.describing import describing_response
     from analysis.frequency import frequency_response
-    for a, fs in ((0.2, (50.0, 300.0)), (5.0, (50.0,))):
+    for a, fs in ((0.2, (50.0, 300.0)), (5.0, (12.0, 50.0))):
         nl = frequency_response(fs, a, on_error="raise")
         df = describing_response(fs, a)
         assert all(df["converged"])
@@ -180,10 +196,11 @@ def test_cli_bode_regimes(tmp_path, capsys):
         elif regime == "sliding":
             assert d["amplitude"] is None and d["phase_margin_deg"] == pytest.approx(49.4, abs=0.1)
         else:
-            # DF at 0.2 V: GM 8.4 dB, PM 61.2° (nonlinear sweep: 8.43 dB, 61.9°)
+            # DF at 0.2 V: GM 8.47 dB, PM 62.25° (nonlinear sweep: 8.43 dB, 61.9°; the fundamental-only DF
+            # had 8.38 dB, 61.2°)
             assert d["amplitude"] == 0.2
-            assert d["gain_margin_db"] == pytest.approx(8.4, abs=0.15)
-            assert d["phase_margin_deg"] == pytest.approx(61.2, abs=0.5)
+            assert d["gain_margin_db"] == pytest.approx(8.47, abs=0.15)
+            assert d["phase_margin_deg"] == pytest.approx(62.25, abs=0.5)
             assert d["describing"]["n_not_converged"] == 0
     for bad in (["--amplitude", "0.2"], ["--regime", "describing", "--amplitude", "0"],
                 ["--regime", "describing", "--loop", "jet-pipe"], ["--regime", "describing", "--x-set", "1"],
