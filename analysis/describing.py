@@ -892,22 +892,35 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
             "converged": conv, "amplitude_v": A, "loop": loop}
 
 
+#: log-spaced frequencies of :func:`describing_margins` (and of ``ehsa bode --regime describing``)
+DF_POINTS = 120
+#: lowest frequency [Hz] the bandwidth search extends to when the DF closed loop is below −3 dB at ``f_min``
+DF_BANDWIDTH_F_FLOOR = 1e-3
+
+
 def describing_margins(amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
                        model_options: dict | None = None, f_min: float = 1.0, f_max: float = 2000.0,
-                       points: int = 120, harmonics: int = HARMONICS) -> dict:
+                       points: int = DF_POINTS, harmonics: int = HARMONICS, return_response: bool = False) -> dict:
     """Gain / phase margin, bandwidth and resonance peak of the DF response at one set amplitude.
 
     The margins come from the in-loop DF open loop (each frequency with its own balanced amplitudes),
-    sampled on ``points`` log-spaced frequencies and interpolated (:func:`analysis.frequency.sampled_margins`);
-    the bandwidth is the last −3 dB crossing of the DF closed loop relative to its value at ``f_min``,
-    the peak its maximum relative to that value.  A DF margin is the margin of the loop *at that amplitude*:
-    the gain that would make the balanced loop oscillate, not a small-signal margin.
+    sampled on ``points`` log-spaced frequencies and interpolated (:func:`analysis.frequency.sampled_margins`).
+    Bandwidth and peak are defined as in the rest and sliding regimes (``analysis.margins``: relative to the
+    closed loop's DC gain), here the unit gain that the PI's integral action gives a slow enough sine: the
+    bandwidth is the last −3 dB crossing of |T_DF| (absolute), the peak the maximum of |T_DF| in dB.  Where
+    the DF closed loop is already below −3 dB at ``f_min`` (the actuator cannot follow that amplitude there,
+    e.g. MIL-PRF-83282 at −40 °C), the grid is extended downward a decade at a time, to
+    ``DF_BANDWIDTH_F_FLOOR``, until it is not; if it never is, ``bandwidth_hz`` is that floor, flagged as an
+    upper bound (``bandwidth_upper_bound``).  A DF margin is the margin of the loop *at that amplitude*: the
+    gain that would make the balanced loop oscillate, not a small-signal margin.
 
     Returns
     -------
     dict
         gain_margin_db, phase_margin_deg, gain_crossover_hz, phase_crossover_hz, bandwidth_hz,
-        resonance_peak_db, resonance_hz, amplitude_v, all_converged.
+        bandwidth_upper_bound, bandwidth_f_min_hz (lowest frequency used for it), resonance_peak_db,
+        resonance_hz, amplitude_v, all_converged; with ``return_response`` also ``response`` (the
+        :func:`describing_response` dict on the ``points`` grid).
     """
     from .frequency import sampled_bandwidth, sampled_margins
     if not (0 < f_min < f_max <= 1e5):
@@ -917,11 +930,24 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     f = np.logspace(math.log10(f_min), math.log10(f_max), int(points))
     r = describing_response(f, amplitude_v, conditions, params, "closed", model_options, harmonics)
     out = sampled_margins(f, r["ol"])
-    out["bandwidth_hz"] = sampled_bandwidth(f, r["cl"])
-    rel = 20 * np.log10(np.abs(r["cl"]) / abs(r["cl"][0]))
-    k = int(np.argmax(rel))
-    out["resonance_peak_db"] = float(rel[k])
+    half = 1.0 / math.sqrt(2.0)
+    f_bw, cl_bw, conv = f, np.asarray(r["cl"]), list(r["converged"])
+    while not abs(cl_bw[0]) >= half and f_bw[0] > DF_BANDWIDTH_F_FLOOR * (1 + 1e-9):
+        lo = max(math.log10(f_bw[0]) - 1.0, math.log10(DF_BANDWIDTH_F_FLOOR))
+        fe = np.logspace(lo, math.log10(f_bw[0]), 9)[:-1]
+        re_ = describing_response(fe, amplitude_v, conditions, params, "closed", model_options, harmonics)
+        f_bw, cl_bw = np.concatenate([fe, f_bw]), np.concatenate([re_["cl"], cl_bw])
+        conv = list(re_["converged"]) + conv
+    upper = not abs(cl_bw[0]) >= half
+    out["bandwidth_hz"] = float(f_bw[0]) if upper else sampled_bandwidth(f_bw, cl_bw, ref=1.0)
+    out["bandwidth_upper_bound"] = bool(upper)
+    out["bandwidth_f_min_hz"] = float(f_bw[0])
+    mag = 20 * np.log10(np.abs(r["cl"]))
+    k = int(np.nanargmax(mag))
+    out["resonance_peak_db"] = float(mag[k])
     out["resonance_hz"] = float(f[k])
     out["amplitude_v"] = r["amplitude_v"]
-    out["all_converged"] = bool(all(r["converged"]))
+    out["all_converged"] = bool(all(conv))
+    if return_response:
+        out["response"] = r
     return out

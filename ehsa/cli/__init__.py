@@ -102,6 +102,10 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"ehsa: error: {str(exc).splitlines()[0] if str(exc) else 'invalid input'}", file=sys.stderr)
         return 2
+    except BrokenPipeError:            # the reader of stdout went away (`ehsa ... | head`): nothing to report
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as exc:
         if exc.filename is None:
             print(f"ehsa: internal error (OSError): {str(exc).splitlines()[0] if str(exc) else ''}", file=sys.stderr)

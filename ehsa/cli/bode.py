@@ -147,29 +147,28 @@ def linear_analysis(loop, cond, params, x_set=0.0, regime="rest"):
     return (T if loop == "closed" else L), d, op_cl
 
 
-def describing_analysis(loop, cond, params, amplitude, f_min, f_max, points=160):
+def describing_analysis(loop, cond, params, amplitude, f_min, f_max):
     """(f [Hz], complex DF response of ``loop``, margins dict) at set amplitude ``amplitude`` [V].
 
-    Margins from the in-loop DF open loop, bandwidth and resonance from the DF closed loop, all sampled on
-    ``points`` log-spaced frequencies over [min(f_min, 1 Hz), max(f_max, 2 kHz)] so that the crossovers
-    are found whatever the plotted range.
+    :func:`analysis.describing.describing_margins` over [min(f_min, 1 Hz), max(f_max, 2 kHz)] (its default
+    number of frequencies, so that ``ehsa report margins`` gives the same figures), so that the
+    crossovers are found whatever the plotted range; the curve is its response inside [f_min, f_max].
     """
-    from analysis.describing import describing_response
-    from analysis.frequency import sampled_bandwidth, sampled_margins
+    from analysis.describing import describing_margins
     lo, hi = min(f_min, 1.0), max(f_max, 2000.0)
-    f = np.logspace(math.log10(lo), math.log10(hi), points)
-    r = describing_response(f, amplitude, cond, params, loop="closed")
     d = {k: None for k in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz")}
-    d.update(sampled_margins(f, r["ol"]))
-    d["bandwidth_hz"] = sampled_bandwidth(f, r["cl"])
-    rel = 20 * np.log10(np.abs(r["cl"]) / abs(r["cl"][0]))
-    k = int(np.argmax(rel))
-    d["resonance_peak_db"], d["resonance_hz"] = float(rel[k]), float(f[k])
-    d["describing"] = {"n_points": int(points), "f_min_hz": lo, "f_max_hz": hi,
+    d.update(describing_margins(amplitude, cond, params, f_min=lo, f_max=hi, return_response=True))
+    r = d.pop("response")
+    f = np.asarray(r["f_hz"])
+    d["describing"] = {"n_points": int(f.size), "f_min_hz": lo, "f_max_hz": hi,
                        "n_not_converged": int(sum(1 for c in r["converged"] if not c)),
                        "not_converged_hz": [float(fk) for fk, c in zip(f, r["converged"]) if not c],
                        "saturated_from_hz": next((float(fk) for fk, a in zip(f, r["amplitudes"])
-                                                  if a["u_v"] > 10.0), None)}
+                                                  if a["u_v"] > 10.0), None),
+                       "bandwidth_upper_bound": d.pop("bandwidth_upper_bound"),
+                       "bandwidth_f_min_hz": d.pop("bandwidth_f_min_hz")}
+    d.pop("amplitude_v", None)
+    d.pop("all_converged", None)
     G = r["cl"] if loop == "closed" else r["ol"]
     keep = (f >= f_min) & (f <= f_max)
     return f[keep], G[keep], d
@@ -457,7 +456,12 @@ def _print_summary(r, loop, args):
             print("all gain crossovers    " + ", ".join(
                 f"{f:.3f} Hz ({pm:.1f}°)" for f, pm in zip(r["gain_crossovers_hz"], r["phase_margins_deg"])))
     cl_note = "  (closed loop)" if loop == "open" else ""
-    print(f"bandwidth (−3 dB)      {_fmt(r.get('bandwidth_hz'), '.2f', 'Hz')}{cl_note}")
+    if (r.get("describing") or {}).get("bandwidth_upper_bound"):
+        print(f"bandwidth (−3 dB)      below {r['bandwidth_hz']:g} Hz: the closed loop is under −3 dB down to "
+              f"that frequency{cl_note}")
+    else:
+        bw = r.get("bandwidth_hz")
+        print(f"bandwidth (−3 dB)      {_fmt(bw, '.2f' if bw is None or bw >= 1 else '.3g', 'Hz')}{cl_note}")
     if r.get("bandwidth_first_hz") is not None and r.get("bandwidth_first_hz") != r.get("bandwidth_hz"):
         print(f"  first −3 dB crossing {_fmt(r.get('bandwidth_first_hz'), '.3f', 'Hz')} (a narrow notch: "
               f"all crossings " + ", ".join(f"{v:.3f}" for v in r.get("bandwidth_crossings_hz", [])) + " Hz)")
