@@ -918,7 +918,8 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     -------
     dict
         gain_margin_db, phase_margin_deg, gain_crossover_hz, phase_crossover_hz, bandwidth_hz,
-        bandwidth_upper_bound, bandwidth_f_min_hz (lowest frequency used for it), resonance_peak_db,
+        bandwidth_upper_bound, bandwidth_f_min_hz (lowest frequency used for it), bandwidth_rel_f_min_hz
+        (relative to the level at ``f_min``: the nonlinear campaign's definition), resonance_peak_db,
         resonance_hz, amplitude_v, all_converged; with ``return_response`` also ``response`` (the
         :func:`describing_response` dict on the ``points`` grid).
     """
@@ -942,6 +943,9 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     out["bandwidth_hz"] = float(f_bw[0]) if upper else sampled_bandwidth(f_bw, cl_bw, ref=1.0)
     out["bandwidth_upper_bound"] = bool(upper)
     out["bandwidth_f_min_hz"] = float(f_bw[0])
+    # the nonlinear campaign's definition (thesis §3.2.2: relative to the lowest test frequency), for comparisons
+    # with `ehsa sweep`; equal to ``bandwidth_hz`` where the closed loop follows the command at f_min
+    out["bandwidth_rel_f_min_hz"] = sampled_bandwidth(f, r["cl"])
     mag = 20 * np.log10(np.abs(r["cl"]))
     k = int(np.nanargmax(mag))
     out["resonance_peak_db"] = float(mag[k])

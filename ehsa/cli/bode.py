@@ -166,7 +166,8 @@ def describing_analysis(loop, cond, params, amplitude, f_min, f_max):
                        "saturated_from_hz": next((float(fk) for fk, a in zip(f, r["amplitudes"])
                                                   if a["u_v"] > 10.0), None),
                        "bandwidth_upper_bound": d.pop("bandwidth_upper_bound"),
-                       "bandwidth_f_min_hz": d.pop("bandwidth_f_min_hz")}
+                       "bandwidth_f_min_hz": d.pop("bandwidth_f_min_hz"),
+                       "bandwidth_rel_f_min_hz": d.pop("bandwidth_rel_f_min_hz")}
     d.pop("amplitude_v", None)
     d.pop("all_converged", None)
     G = r["cl"] if loop == "closed" else r["ol"]

@@ -26,6 +26,7 @@ def test_df_bandwidth_is_where_the_closed_loop_is_3db_below_the_command():
     # and the loop is below the command already at 1 Hz (≈ −1.6 dB at 0.2 V): relative to it the bandwidth
     # would be higher, which is why the two definitions differ here
     assert _level_db(1.0, 0.2, cond) < -0.5
+    assert d["bandwidth_rel_f_min_hz"] > d["bandwidth_hz"] * 1.05   # the campaign's definition, re 1 Hz
 
 
 def test_df_bandwidth_searches_below_f_min_where_the_loop_cannot_follow():
