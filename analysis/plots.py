@@ -6,12 +6,19 @@ figure is made, so importing this module costs nothing.  Long traces are decimat
 ringing's envelope are drawn exactly; a 10 001-point run needs no more than ≈ 2 000 points per line at
 the dashboard's ≈ 500 px panel width), and the margins are fixed instead of ``tight_layout`` (which
 draws the figure once more to measure it).
+
+The dashboard is split for ``ehsa simulate``, which draws it in a second process while the first one
+simulates and writes the CSV: :func:`dashboard_traces` (the display-decimated lines, small plain arrays)
+→ :func:`dashboard_png` (the figure as PNG bytes), and :func:`serve_dashboard`, the loop of that second
+process.  This module and :mod:`analysis.io` import only numpy and the standard library, so that process
+loads the two (as a stand-in package, see ``ehsa/cli/simulate.py``) without the ``analysis`` package's
+CasADi.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .io import atomic_savefig
+from .io import atomic_savefig, atomic_write_bytes, figure_png
 
 #: Bins per line for display: each bin contributes its minimum and maximum (≤ 2·DISPLAY_BINS points).
 DISPLAY_BINS = 1000
@@ -63,52 +70,121 @@ def _figure(figsize):
     return fig
 
 
+#: The dashboard's eight panels (row-major in a 4 × 2 grid): y label and lines
+#: (signal name, display scale from SI, matplotlib format or "", legend label or None).
+DASHBOARD_PANELS = (
+    ("rod position [mm]", (("x_set", 1e3, "k--", "x_set"), ("x", 1e3, "", "x"))),
+    ("voltage [V]", (("v_set", 1.0, "k--", "V_set"), ("v_fb", 1.0, "", "V_f/b"), ("v_err", 1.0, "r", "error"),
+                     ("v_com", 1.0, "", "V_com"))),
+    ("coil current [mA]", (("i_sv", 1e3, "", None),)),
+    ("jet-pipe x_jp [mm]", (("x_jp", 1e3, "", None),)),
+    ("pressure [MPa]", (("p1", 1e-6, "", "P1"), ("p2", 1e-6, "", "P2"), ("p_jp", 1e-6, "", "P_jp"))),
+    ("flow [l/min]", (("q_supply", 6e4, "", "inlet (total)"), ("q1", 6e4, "", "Q1"), ("q2", 6e4, "", "Q2"))),
+    ("force [N]", (("f_friction", 1.0, "", "friction"), ("f_spring", 1.0, "", "springs"),
+                   ("f_endstop", 1.0, "", "end stop"))),
+    ("rod velocity [mm/s]", (("v", 1e3, "", None),)),
+)
+DASHBOARD_SIGNALS = tuple(name for _, lines in DASHBOARD_PANELS for name, *_ in lines)
+DASHBOARD_SIZE_IN = (12, 11)
+DASHBOARD_DPI = 90
+#: Major ticks per axis at most (matplotlib's default allows ≈ 9 on these panels; each tick is a set
+#: of artists, the largest single cost of drawing the figure).
+DASHBOARD_YBINS = 5
+
+
+def dashboard_traces(res) -> list:
+    """The dashboard's lines, display-decimated, in display units (time in ms).
+
+    Parameters
+    ----------
+    res : SimulationResult or Mapping
+        A run: ``res.t`` (or ``res["t"]``) and every name of :data:`DASHBOARD_SIGNALS` (SI).
+
+    Returns
+    -------
+    list
+        One list per panel of :data:`DASHBOARD_PANELS`, one ``(t_ms, y)`` pair of float arrays per
+        line (min/max envelope of :func:`envelope_decimate`): plain arrays, cheap to hand to another
+        process.
+    """
+    t = (res.t if hasattr(res, "t") else np.asarray(res["t"])) * 1e3
+    return [[envelope_decimate(t, np.asarray(res[name]) * scale) for name, scale, _, _ in lines]
+            for _, lines in DASHBOARD_PANELS]
+
+
+class _DashboardFigure:
+    """The dashboard's figure, axes and fixed text, built before its data exist (then :meth:`png`)."""
+
+    def __init__(self):
+        from matplotlib.ticker import MaxNLocator
+        fig = self.fig = _figure(DASHBOARD_SIZE_IN)
+        self.axes = fig.subplots(4, 2, sharex=True).ravel()
+        for axx, (ylabel, _) in zip(self.axes, DASHBOARD_PANELS):
+            axx.set_ylabel(ylabel)
+            axx.grid(True, alpha=0.3)
+            axx.yaxis.set_major_locator(MaxNLocator(nbins=DASHBOARD_YBINS))
+        self.axes[6].set_xlabel("time [ms]")
+        self.axes[7].set_xlabel("time [ms]")
+        fig.subplots_adjust(left=0.07, right=0.985, bottom=0.05, top=0.95, wspace=0.22, hspace=0.12)
+
+    def png(self, traces, title="", dpi=DASHBOARD_DPI) -> bytes:
+        """Draw ``traces`` (of :func:`dashboard_traces`) and return the PNG; the figure is used once."""
+        if len(traces) != len(DASHBOARD_PANELS):
+            raise ValueError(f"traces has {len(traces)} panels; the dashboard has {len(DASHBOARD_PANELS)}")
+        for axx, (_, lines), panel in zip(self.axes, DASHBOARD_PANELS, traces):
+            for (name, _, fmt, label), (t, y) in zip(lines, panel):
+                axx.plot(t, y, *([fmt] if fmt else []), label=label)
+            if any(label for *_, label in lines):
+                axx.legend(fontsize=8, loc="best")
+        self.fig.suptitle(title or "SCAS dashboard")
+        return figure_png(self.fig, dpi=dpi)
+
+
+def dashboard_png(traces, title="", dpi=DASHBOARD_DPI) -> bytes:
+    """The dashboard of :func:`dashboard_traces`'s ``traces`` as PNG bytes (nothing written)."""
+    return _DashboardFigure().png(traces, title, dpi)
+
+
 def dashboard(res, path, title=""):
-    """Multi-panel dashboard: position, voltages, current, jet pipe, pressures, flows, forces."""
-    t = res.t * 1e3
-    fig = _figure((12, 11))
-    ax = fig.subplots(4, 2, sharex=True)
-    a = ax.ravel()
+    """Multi-panel dashboard: position, voltages, current, jet pipe, pressures, flows, forces.
 
-    def line(axx, y, *fmt, **kw):
-        axx.plot(*envelope_decimate(t, y), *fmt, **kw)
-
-    line(a[0], res["x_set"] * 1e3, "k--", label="x_set")
-    line(a[0], res["x"] * 1e3, label="x")
-    a[0].set_ylabel("rod position [mm]")
-    line(a[1], res["v_set"], "k--", label="V_set")
-    line(a[1], res["v_fb"], label="V_f/b")
-    line(a[1], res["v_err"], "r", label="error")
-    line(a[1], res["v_com"], label="V_com")
-    a[1].set_ylabel("voltage [V]")
-    line(a[2], res["i_sv"] * 1e3)
-    a[2].set_ylabel("coil current [mA]")
-    line(a[3], res["x_jp"] * 1e3)
-    a[3].set_ylabel("jet-pipe x_jp [mm]")
-    line(a[4], res["p1"] / 1e6, label="P1")
-    line(a[4], res["p2"] / 1e6, label="P2")
-    line(a[4], res["p_jp"] / 1e6, label="P_jp")
-    a[4].set_ylabel("pressure [MPa]")
-    line(a[5], res["q_supply"] * 6e4, label="inlet (total)")
-    line(a[5], res["q1"] * 6e4, label="Q1")
-    line(a[5], res["q2"] * 6e4, label="Q2")
-    a[5].set_ylabel("flow [l/min]")
-    line(a[6], res["f_friction"], label="friction")
-    line(a[6], res["f_spring"], label="springs")
-    line(a[6], res["f_endstop"], label="end stop")
-    a[6].set_ylabel("force [N]")
-    line(a[7], res["v"] * 1e3)
-    a[7].set_ylabel("rod velocity [mm/s]")
-    for axx in a:
-        axx.grid(True, alpha=0.3)
-        if axx.get_legend_handles_labels()[0]:
-            axx.legend(fontsize=8, loc="best")
-    a[6].set_xlabel("time [ms]")
-    a[7].set_xlabel("time [ms]")
-    fig.suptitle(title or "SCAS dashboard")
-    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.05, top=0.95, wspace=0.22, hspace=0.12)
-    atomic_savefig(fig, path, dpi=90)
+    Eight panels (:data:`DASHBOARD_PANELS`) against time in ms, written atomically to ``path`` (PNG).
+    """
+    atomic_write_bytes(path, dashboard_png(dashboard_traces(res), title))
     return path
+
+
+def serve_dashboard(stdin, stdout):
+    """The loop of the dashboard process of ``ehsa simulate``: import, wait, draw, answer.
+
+    Imports matplotlib and builds the empty figure at once (while the caller simulates), then reads one
+    pickled request ``{"traces": ..., "title": ...}`` from ``stdin`` and writes one pickled answer,
+    ``("ok", png_bytes)`` or ``("error", message)``, to ``stdout``.  An empty ``stdin`` (the caller
+    gave up) ends it quietly.
+
+    Parameters
+    ----------
+    stdin, stdout : binary file objects
+        The pipes to the calling process.
+
+    Returns
+    -------
+    int
+        The process exit status: 0 (answered or nothing asked), 1 (the request could not be drawn).
+    """
+    import pickle
+    try:
+        fig = _DashboardFigure()
+        data = stdin.read()
+        if not data:
+            return 0
+        req = pickle.loads(data)
+        answer = ("ok", fig.png(req["traces"], req.get("title", ""), req.get("dpi", DASHBOARD_DPI)))
+    except Exception as exc:       # noqa: BLE001 - reported to the caller as one line
+        answer = ("error", f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+    stdout.write(pickle.dumps(answer, protocol=pickle.HIGHEST_PROTOCOL))
+    stdout.flush()
+    return 0 if answer[0] == "ok" else 1
 
 
 def position_plot(res, path, title="", xlim_ms=None):

@@ -56,6 +56,9 @@ def main(argv=None) -> int:
             # argparse turns "--opt=--" into an empty list instead of an error
             if isinstance(tok, str) and tok.startswith("--") and tok.endswith("=--"):
                 raise CLIError(f"argument {tok[:-3]}: '--' is not a valid value")
+        if argv[:1] == ["simulate"] and not {"-h", "--help"} & set(argv):
+            from ehsa.cli import simulate     # its plotting process starts first, to overlap with the rest
+            simulate.start_dashboard_process()
         parser = build_parser()
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
@@ -76,6 +79,9 @@ def main(argv=None) -> int:
         kind = "simulation failed" if isinstance(exc, SimulationError) else f"internal error ({type(exc).__name__})"
         print(f"ehsa: {kind}: {str(exc).splitlines()[0] if str(exc) else ''}", file=sys.stderr)
         return 1
+    finally:
+        if "ehsa.cli.simulate" in sys.modules:     # a plotting process no run took (bad arguments)
+            sys.modules["ehsa.cli.simulate"].stop_dashboard_process()
 
 
 if __name__ == "__main__":

@@ -1,16 +1,21 @@
-"""``ehsa simulate``: one time-domain run, CSV + dashboard PNG + summary."""
+"""``ehsa simulate``: one time-domain run, CSV + dashboard PNG + summary.
+
+The dashboard is drawn by a second Python process started as the command starts (``ehsa.cli.main``
+calls :func:`start_dashboard_process` before it builds the parser): it imports matplotlib and builds
+the empty figure while this process imports CasADi and simulates, receives the display-decimated traces,
+and draws while this one formats the CSV, so the two overlap on two cores.  Both files are written
+together at the end (:func:`analysis.io.atomic_write_files`): a failed run, a failed plot (one line,
+exit 2) or a Ctrl-C leaves no new file and no temporary one.  This module imports only the standard
+library at load time.
+"""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
+import threading
 from pathlib import Path
-
-import numpy as np
-
-from analysis.metrics import step_metrics
-from analysis.signals import Ramp, Sine, Step, Trapezoid
-from analysis.simulation import F_EXT_MAX, simulate
-from .common import add_condition_args, conditions_from, finite, params_from, quantity
 
 
 EXAMPLES = ['ehsa simulate --input step --amplitude 1.5 --t-end 1', 'ehsa simulate --input sine --amplitude 0.5 --frequency 50 --temperature -20 --json',
@@ -18,6 +23,7 @@ EXAMPLES = ['ehsa simulate --input step --amplitude 1.5 --t-end 1', 'ehsa simula
 
 
 def add_parser(sub):
+    from .common import add_condition_args, finite, quantity
     p = sub.add_parser("simulate", help="simulate a set-point input; write timeseries.csv and dashboard.png")
     p.add_argument("--input", choices=["step", "ramp", "trapezoid", "sine"], default="step")
     p.add_argument("--amplitude", type=quantity("length"), default=1.5e-3, metavar="A",
@@ -39,6 +45,7 @@ def add_parser(sub):
 
 
 def make_signal(args):
+    from analysis.signals import Ramp, Sine, Step, Trapezoid
     a = args.amplitude
     if args.input == "step":
         return Step(a)
@@ -53,6 +60,8 @@ def make_signal(args):
 
 
 def summary(res, signal) -> dict:
+    import numpy as np
+    from analysis.metrics import step_metrics
     target = float(res["x_set"][-1])
     out = {"input": signal.kind, "final_position_m": float(res["x"][-1]),
            "peak_current_a": float(np.max(np.abs(res["i_sv"]))),
@@ -69,7 +78,140 @@ def summary(res, signal) -> dict:
     return out
 
 
+# ------------------------------------------------------------------------------------------------
+# the dashboard process
+# ------------------------------------------------------------------------------------------------
+
+# Run with ``python -S`` (no site: ≈ 50 ms less start-up) and this process's sys.path; loads analysis/io.py
+# and analysis/plots.py as the modules of a stand-in package (their relative imports resolve inside it,
+# and analysis/__init__.py, which imports CasADi, is not run).
+_DASHBOARD_CODE = """\
+import json, sys, types, importlib
+sys.path[:] = json.loads(sys.argv[2])
+pkg = types.ModuleType("ehsa_dashboard_process")
+pkg.__path__ = [sys.argv[1]]
+sys.modules[pkg.__name__] = pkg
+try:
+    plots = importlib.import_module(pkg.__name__ + ".plots")
+    status = plots.serve_dashboard(sys.stdin.buffer, sys.stdout.buffer)
+except KeyboardInterrupt:
+    status = 130
+sys.exit(status)
+"""
+
+
+class DashboardError(RuntimeError):
+    """The dashboard process failed (the message is one line)."""
+
+
+class DashboardProcess:
+    """A running dashboard process: :meth:`request` the PNG of some traces, then :meth:`png`.
+
+    Started at once (``subprocess.Popen``); :meth:`close` ends it (killed if still running).
+    """
+
+    def __init__(self):
+        import importlib.util
+        spec = importlib.util.find_spec("analysis")          # finds the package without running it
+        directory = list(spec.submodule_search_locations)[0]
+        env = dict(os.environ, MPLBACKEND="Agg")
+        self._thread = None
+        self._answer = None
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-S", "-c", _DASHBOARD_CODE, directory, json.dumps(sys.path)],
+                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                         env=env)
+        except OSError as exc:
+            self.proc = None
+            self._answer = exc
+
+    def request(self, traces, title):
+        """Send the traces (:func:`analysis.plots.dashboard_traces`) and the title; returns at once."""
+        import pickle
+        if self.proc is None or self._thread is not None:
+            return
+        payload = pickle.dumps({"traces": traces, "title": title}, protocol=pickle.HIGHEST_PROTOCOL)
+
+        def talk():                     # in a thread: the pipe takes 64 kB before the process reads it
+            try:
+                self._answer = self.proc.communicate(payload)
+            except BaseException as exc:     # noqa: BLE001 - reported by png()
+                self._answer = exc
+        self._thread = threading.Thread(target=talk, name="ehsa-dashboard", daemon=True)
+        self._thread.start()
+
+    def png(self) -> bytes:
+        """Wait for the dashboard and return its PNG bytes; :class:`DashboardError` (one line) if it failed."""
+        import pickle
+        if self._thread is not None:
+            self._thread.join()
+        ans = self._answer
+        if isinstance(ans, BaseException):
+            raise DashboardError(f"the dashboard process could not run: {ans}")
+        if ans is None:
+            raise DashboardError("the dashboard process was given nothing to draw")
+        out, err = ans
+        try:
+            kind, value = pickle.loads(out) if out else ("error", "")
+        except Exception:                        # noqa: BLE001 - a garbled answer is a failure
+            kind, value = "error", "unreadable answer"
+        if kind == "ok" and self.proc.returncode == 0 and isinstance(value, bytes):
+            return value
+        if not value:
+            lines = [ln for ln in err.decode(errors="replace").splitlines() if ln.strip()]
+            value = lines[-1].strip() if lines else f"exit status {self.proc.returncode}"
+        raise DashboardError(f"the dashboard could not be drawn: {value}")
+
+    def close(self):
+        """End the process (killed if still running) and release its pipes."""
+        p = self.proc
+        if p is None:
+            return
+        if p.poll() is None:
+            p.kill()
+        if self._thread is not None:
+            self._thread.join()
+        else:
+            for f in (p.stdin, p.stdout, p.stderr):
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        p.wait()
+        self.proc = None
+
+
+_STARTED = None          # the process of start_dashboard_process(), taken by the next run()
+
+
+def start_dashboard_process():
+    """Start the dashboard process now, for the next :func:`run` (``ehsa.cli.main`` calls this first)."""
+    global _STARTED
+    stop_dashboard_process()
+    _STARTED = DashboardProcess()
+    return _STARTED
+
+
+def stop_dashboard_process():
+    """End a started dashboard process that no run took (bad arguments, ``--help``); harmless otherwise."""
+    global _STARTED
+    if _STARTED is not None:
+        _STARTED.close()
+        _STARTED = None
+
+
+def _take_dashboard_process():
+    global _STARTED
+    proc, _STARTED = _STARTED, None
+    return proc if proc is not None else DashboardProcess()
+
+
 def run(args) -> int:
+    import numpy as np
+    from analysis.io import atomic_write_files, csv_g9
+    from analysis.plots import dashboard_traces
+    from analysis.simulation import F_EXT_MAX, simulate
+    from .common import conditions_from, params_from
     cond = conditions_from(args)
     params = params_from(args)
     signal = make_signal(args)
@@ -79,17 +221,29 @@ def run(args) -> int:
     if abs(f_load) > F_EXT_MAX:
         raise ValueError(f"load-force = {f_load:g} N is outside the valid range [−{F_EXT_MAX:g}, {F_EXT_MAX:g}] N")
     f_ext = f_load if t_load == 0.0 else (lambda t: np.where(np.asarray(t) >= t_load, f_load, 0.0))
-    res = simulate(signal, t_end=args.t_end, conditions=cond, params=params, scas=(args.scas == "on"), f_ext=f_ext,
-                   dt_out=min(1e-4, args.t_end / 200), scenario=f"simulate {signal.kind}")
     out = Path(args.out)
-    res.to_csv(out / "timeseries.csv")
-    from analysis.plots import dashboard
-    dashboard(res, out / "dashboard.png", title=f"{signal.kind}, {cond.fluid}, {args.temperature:g} °C, "
-                                                 f"Ps {cond.supply_pressure / 1e6:g} MPa")
+    files = [out / "timeseries.csv", out / "dashboard.png"]
+    plotter = _take_dashboard_process()
+    try:
+        res = simulate(signal, t_end=args.t_end, conditions=cond, params=params, scas=(args.scas == "on"), f_ext=f_ext,
+                       dt_out=min(1e-4, args.t_end / 200), scenario=f"simulate {signal.kind}")
+        names = res.names
+        res.signals.evaluate(names)                 # every output signal in one pass (the CSV needs them all)
+        plotter.request(dashboard_traces(res), f"{signal.kind}, {cond.fluid}, {args.temperature:g} °C, "
+                                               f"Ps {cond.supply_pressure / 1e6:g} MPa")
+        csv = csv_g9(["t"] + names, [res.t] + [res[n] for n in names])    # while the dashboard is drawn
+        try:
+            png = plotter.png()
+        except DashboardError as exc:
+            print(f"ehsa: error: {exc}", file=sys.stderr)
+            return 2
+    finally:
+        plotter.close()
+    atomic_write_files({files[0]: csv, files[1]: png})
     s = summary(res, signal)
     s["load_force_n"] = float(args.load_force)
     s["load_start_s"] = float(args.load_start)
-    s["files"] = [str(out / "timeseries.csv"), str(out / "dashboard.png")]
+    s["files"] = [str(f) for f in files]
     if args.json:
         print(json.dumps(s))
     else:
