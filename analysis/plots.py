@@ -113,12 +113,17 @@ def dashboard_traces(res) -> list:
 
 
 class _DashboardFigure:
-    """The dashboard's figure, axes and fixed text, built before its data exist (then :meth:`png`)."""
+    """The dashboard's figure, axes and fixed text, built before its data exist (then :meth:`png`).
+
+    The panels share the time axis without ``sharex``: the upper six carry no x ticks (each tick is a
+    set of artists, the largest single cost of drawing this figure) and get their vertical grid lines
+    at the bottom panels' tick times as one line collection each, the same lines as ``grid`` draws.
+    """
 
     def __init__(self):
         from matplotlib.ticker import MaxNLocator
         fig = self.fig = _figure(DASHBOARD_SIZE_IN)
-        self.axes = fig.subplots(4, 2, sharex=True).ravel()
+        self.axes = fig.subplots(4, 2).ravel()
         for axx, (ylabel, _) in zip(self.axes, DASHBOARD_PANELS):
             axx.set_ylabel(ylabel)
             axx.grid(True, alpha=0.3)
@@ -126,6 +131,25 @@ class _DashboardFigure:
         self.axes[6].set_xlabel("time [ms]")
         self.axes[7].set_xlabel("time [ms]")
         fig.subplots_adjust(left=0.07, right=0.985, bottom=0.05, top=0.95, wspace=0.22, hspace=0.12)
+
+    def _time_grid(self):
+        import matplotlib as mpl
+        from matplotlib.collections import LineCollection
+        from matplotlib.ticker import NullLocator
+        bottom = self.axes[-1]
+        lo, hi = bottom.get_xlim()
+        for axx in self.axes[:-1]:
+            lo, hi = min(lo, axx.get_xlim()[0]), max(hi, axx.get_xlim()[1])
+        for axx in self.axes:
+            axx.set_xlim(lo, hi)
+        ticks = [x for x in bottom.xaxis.get_major_locator()() if lo <= x <= hi]
+        rc = mpl.rcParams
+        for axx in self.axes[:-2]:
+            axx.xaxis.set_major_locator(NullLocator())
+            axx.add_collection(LineCollection([[(x, 0.0), (x, 1.0)] for x in ticks], transform=axx.get_xaxis_transform(),
+                                              colors=rc["grid.color"], linewidths=rc["grid.linewidth"],
+                                              linestyles=rc["grid.linestyle"], alpha=0.3, zorder=1.5),
+                               autolim=False)
 
     def png(self, traces, title="", dpi=DASHBOARD_DPI) -> bytes:
         """Draw ``traces`` (of :func:`dashboard_traces`) and return the PNG; the figure is used once."""
@@ -136,6 +160,7 @@ class _DashboardFigure:
                 axx.plot(t, y, *([fmt] if fmt else []), label=label)
             if any(label for *_, label in lines):
                 axx.legend(fontsize=8, loc="best")
+        self._time_grid()
         self.fig.suptitle(title or "SCAS dashboard")
         return figure_png(self.fig, dpi=dpi)
 

@@ -321,35 +321,97 @@ def plot_work_precision(wp: dict, path) -> str | None:
 
 
 _COLD_PROBE = r"""
-import time; T0 = time.perf_counter()
-import sys
-from analysis.signals import Step
-from analysis.simulation import simulate
-T1 = time.perf_counter()
-res = simulate(Step(1.5e-3), t_end=1.0); x = res["x"]
-T2 = time.perf_counter()
-res.to_csv(sys.argv[1] + "/timeseries.csv")
-T3 = time.perf_counter()
-from analysis.plots import dashboard
-import matplotlib.figure, matplotlib.backends.backend_agg    # what dashboard() imports on its first call
-T4 = time.perf_counter()
-dashboard(res, sys.argv[1] + "/dashboard.png")
-T5 = time.perf_counter()
-print(T1 - T0, T2 - T1, T3 - T2, T4 - T3, T5 - T4)
+import time; T0 = time.time(); C0 = time.process_time()
+import json, sys
+marks = []
+def mark(label):
+    marks.append((label, time.time() - T0, time.process_time() - C0))
+import ehsa.cli.simulate as S
+# the dashboard process reports when its imports are done, when its empty figure is ready and when the PNG is drawn
+S._DASHBOARD_CODE = S._DASHBOARD_CODE.replace(
+    "    status = plots.serve_dashboard",
+    "    import time, matplotlib.figure, matplotlib.backends.backend_agg, matplotlib.ticker\n"
+    "    sys.stderr.write('imports %.6f %.6f\\n' % (time.time(), time.process_time()))\n"
+    "    _init, _png = plots._DashboardFigure.__init__, plots._DashboardFigure.png\n"
+    "    def _i(self):\n"
+    "        _init(self); sys.stderr.write('figure %.6f %.6f\\n' % (time.time(), time.process_time()))\n"
+    "    def _p(self, *a):\n"
+    "        r = _png(self, *a); sys.stderr.write('png %.6f %.6f\\n' % (time.time(), time.process_time())); return r\n"
+    "    plots._DashboardFigure.__init__, plots._DashboardFigure.png = _i, _p\n"
+    "    status = plots.serve_dashboard")
+import analysis.io as IO, analysis.simulation as SIM, analysis.plots as PL
+def wrap(mod, name, label):
+    f = getattr(mod, name)
+    def g(*a, **k):
+        r = f(*a, **k); mark(label); return r
+    setattr(mod, name, g)
+_start = S.start_dashboard_process
+def start():
+    r = _start(); mark("dashboard process started"); return r
+S.start_dashboard_process = start
+_build = SIM.simulate
+def sim(*a, **k):
+    mark("imports and parser"); r = _build(*a, **k); mark("simulate()"); return r
+SIM.simulate = sim
+wrap(PL, "dashboard_traces", "43 output signals evaluated, traces handed over")
+wrap(IO, "csv_g9", "CSV text formatted")
+_png = S.DashboardProcess.png
+def png(self):
+    r = _png(self); mark("dashboard PNG received")
+    for line in self._answer[1].decode().splitlines():
+        k, t, c = line.split()
+        child.append((k, float(t) - T0, float(c)))
+    return r
+child = []
+S.DashboardProcess.png = png
+wrap(IO, "atomic_write_files", "files written")
+from ehsa.cli import main
+rc = main(["simulate", "--out", sys.argv[1]])
+print(json.dumps({"rc": rc, "parent": marks, "child": child}))
 """
+
+
+def _cold_phases(runs) -> dict:
+    """Median phases of the probe runs: parent steps (wall since the previous step, CPU) and the dashboard process."""
+    keys = [k for k, _, _ in runs[0]["parent"]]
+    out = {}
+    for i, k in enumerate(keys):
+        dw = [r["parent"][i][1] - (r["parent"][i - 1][1] if i else 0.0) for r in runs]
+        out[f"parent: {k}"] = float(np.median(dw))
+    for j, (k, lab) in enumerate((("imports", "child: python -S, numpy, matplotlib imported (since parent start)"),
+                                  ("figure", "child: empty figure built"), ("png", "child: traces drawn, PNG encoded"))):
+        vals = []
+        for r in runs:
+            ch = dict((a, (t, c)) for a, t, c in r["child"])
+            if k in ch:
+                prev = {"imports": None, "figure": "imports", "png": "figure"}[k]
+                vals.append(ch[k][0] - (ch[prev][0] if prev else 0.0))
+        if vals:
+            out[lab] = float(np.median(vals))
+    cpu = [dict((a, c) for a, t, c in r["child"]).get("png") for r in runs]
+    cpu = [c for c in cpu if c is not None]
+    if cpu:
+        out["child: CPU in all"] = float(np.median(cpu))
+    out["parent: CPU in all"] = float(np.median([r["parent"][-1][2] for r in runs]))
+    return out
 
 
 def cli_cold(rounds=3) -> dict:
     """``ehsa simulate`` (1-s step, defaults) from process start to files written, and its phases.
 
     The compiled integrator is in the on-disk cache (a first run fills it); each round is a new process.
+    Wall and CPU (both processes: the dashboard process is a waited-for child of the command) of the
+    command itself, then the same command in a probe that timestamps its steps (its own run, not timed
+    in the totals).
     """
+    import json as _json
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    walls, cpus, phases = [], [], []
+    walls, cpus, runs, loads = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "ehsa", "simulate", "--out", tmp], env=env, capture_output=True,
                        check=True)
         for _ in range(rounds):
+            loads.append(os.getloadavg()[0])
             r0 = os.times()
             t0 = time.perf_counter()
             p = subprocess.run([sys.executable, "-m", "ehsa", "simulate", "--out", tmp], env=env,
@@ -361,17 +423,21 @@ def cli_cold(rounds=3) -> dict:
                 return {"failed": p.stderr[-500:]}
             q = subprocess.run([sys.executable, "-c", _COLD_PROBE, tmp], env=env, capture_output=True, text=True)
             if q.returncode == 0:
-                phases.append([float(v) for v in q.stdout.split()])
-    ph = np.median(np.array(phases), axis=0) if phases else [float("nan")] * 5
-    keys = ("imports (numpy, casadi, analysis)", "simulate() incl. model build, equilibrium, cached integrator load",
-            "CSV of 48 columns × 10 001 rows", "import matplotlib (Figure + Agg canvas, on the first dashboard)",
-            "dashboard PNG (8 panels, display-decimated)")
+                try:
+                    runs.append(_json.loads(q.stdout.strip().splitlines()[-1]))
+                except (ValueError, IndexError):
+                    pass
+    ph = _cold_phases(runs) if runs else {}
     return {"command": "python -m ehsa simulate --out DIR (1-s 1.5 mm step, defaults)",
             "wall": {"median": float(np.median(walls)), "min": float(min(walls)), "max": float(max(walls)),
                      "n": len(walls)},
             "cpu_median_s": float(np.median(cpus)), "threshold_s": 1.5,
-            "phases_s": dict(zip(keys, [float(v) for v in ph])),
-            "note": "each round a fresh process; the compiled integrator reloaded from the on-disk cache"}
+            "load_average_1min": [float(x) for x in loads],
+            "phases_s": ph,
+            "note": ("each round a fresh process; the compiled integrator reloaded from the on-disk cache; CPU "
+                     "counts both processes (the command and its dashboard process); the dashboard is drawn "
+                     "in a second process started with the command, so the parent's and the child's phases "
+                     "overlap (child times are from the parent's start)")}
 
 
 def campaign(workers=2, points=40, log=None) -> dict:

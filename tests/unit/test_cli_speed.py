@@ -205,3 +205,29 @@ def test_cli_process_imports_no_plotting_or_scipy(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.split("\n")[-2] == "0 []", r.stdout
     assert (tmp_path / "dashboard.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_dashboard_shows_every_panel_line_and_peak(small_run):
+    """The eight panels of the thesis dashboard: labels, legends, one line per signal reaching its peaks,
+    one time axis (equal limits; the upper panels' time grid at the bottom panels' tick times)."""
+    from analysis.plots import DASHBOARD_PANELS, _DashboardFigure, dashboard_traces
+    f = _DashboardFigure()
+    f.png(dashboard_traces(small_run), "T")
+    assert [a.get_ylabel() for a in f.axes] == [p[0] for p in DASHBOARD_PANELS]
+    assert [a.get_xlabel() for a in f.axes[6:]] == ["time [ms]"] * 2
+    for axx, (_, lines) in zip(f.axes, DASHBOARD_PANELS):
+        assert len(axx.get_lines()) == len(lines)
+        for ln, (name, scale, _, label) in zip(axx.get_lines(), lines):
+            y = small_run[name] * scale
+            assert ln.get_ydata().max() == y.max() and ln.get_ydata().min() == y.min(), name
+        leg = axx.get_legend()
+        want = [lab for *_, lab in lines if lab]
+        assert (leg is None and not want) or [t.get_text() for t in leg.get_texts()] == want
+    lims = {a.get_xlim() for a in f.axes}
+    assert len(lims) == 1 and lims.pop()[1] >= 20.0          # 0.02 s run, in ms
+    ticks = [x for x in f.axes[7].get_xticks() if f.axes[7].get_xlim()[0] <= x <= f.axes[7].get_xlim()[1]]
+    assert len(ticks) >= 3
+    for axx in f.axes[:6]:
+        (coll,) = axx.collections
+        assert [seg[0][0] for seg in coll.get_segments()] == ticks
+    assert f.fig.texts[0].get_text() == "T"
