@@ -25,7 +25,8 @@ class _Parser(argparse.ArgumentParser):
         raise CLIError(message)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only=None) -> argparse.ArgumentParser:
+    """The ``ehsa`` parser; ``only`` (a command name) builds just that subcommand (its module alone imported)."""
     parser = _Parser(prog="ehsa", description="Compact jet-pipe EHSA for helicopter SCAS: simulate, validate, analyse, size.",
                      epilog="example:\n  ehsa validate --out out/validation\n"
                             "`ehsa COMMAND --help` shows the options and examples of each command.",
@@ -34,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ehsa {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     for name in COMMANDS + OPTIONAL_COMMANDS:
+        if only is not None and name != only:
+            continue
         try:
             mod = importlib.import_module(f"ehsa.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -59,7 +62,9 @@ def main(argv=None) -> int:
         if argv[:1] == ["simulate"] and not {"-h", "--help"} & set(argv):
             from ehsa.cli import simulate     # its plotting process starts first, to overlap with the rest
             simulate.start_dashboard_process()
-        parser = build_parser()
+        # a known command's parser alone (the other commands' modules and their imports are not loaded)
+        first = argv[0] if argv and isinstance(argv[0], str) and "_" not in argv[0] else ""
+        parser = build_parser(first.replace("-", "_") if first.replace("-", "_") in COMMANDS + OPTIONAL_COMMANDS else None)
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
             parser.print_help()
