@@ -87,13 +87,14 @@ def summary(res, signal) -> dict:
 # and analysis/__init__.py, which imports CasADi, is not run).
 _DASHBOARD_CODE = """\
 import json, sys, types, importlib
+answer, sys.stdout = sys.stdout.buffer, sys.stderr      # stray prints cannot corrupt the answer
 sys.path[:] = json.loads(sys.argv[2])
 pkg = types.ModuleType("ehsa_dashboard_process")
 pkg.__path__ = [sys.argv[1]]
 sys.modules[pkg.__name__] = pkg
 try:
     plots = importlib.import_module(pkg.__name__ + ".plots")
-    status = plots.serve_dashboard(sys.stdin.buffer, sys.stdout.buffer)
+    status = plots.serve_dashboard(sys.stdin.buffer, answer)
 except KeyboardInterrupt:
     status = 130
 sys.exit(status)
