@@ -224,8 +224,11 @@ def speed_section(res) -> list:
         ph = cl.get("phases_s", {})
         L += ["### `ehsa simulate` from process start", "",
               f"`{cl['command']}`: {_rng(cl['wall'])} wall, CPU {_s(cl['cpu_median_s'])} "
-              f"(median of {cl['wall']['n']} fresh processes; threshold {cl['threshold_s']:g} s). Phases of the same "
-              "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + ".", ""]
+              f"(median of {cl['wall']['n']} fresh processes; threshold {cl['threshold_s']:g} s"
+              + (f"; 1-min load average {', '.join(f'{x:.1f}' for x in cl['load_average_1min'])}"
+                 if cl.get("load_average_1min") else "") + "). Phases of the same "
+              "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + "."
+              + (f" ({cl['note']}.)" if cl.get("note") else ""), ""]
     cp = c.get("campaign", {})
     if "wall_s" in cp:
         L += ["### Nonlinear frequency campaign", "",
@@ -308,10 +311,11 @@ def _misses(res) -> list:
         ph = t.get("phases_s") or {}
         out.append(f"- **`ehsa simulate`: {_s(t['value'])} against ≤ 1.5 s.** Phases: "
                    + "; ".join(f"{k} {_s(v)}" for k, v in ph.items())
-                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text, "
-                     "≈ 0.1 s of it evaluating the 43 output signals) and the matplotlib dashboard (its import "
-                     "alone ≈ 0.35–0.45 s CPU; drawing with display-decimated traces and no tight_layout) take "
-                     "most of it; on this shared machine the wall time is 2–3× the CPU time.")
+                   + ". The dashboard is drawn by a second process started with the command: its chain (python -S, "
+                     "numpy and matplotlib imports ≈ 0.5 s CPU, drawing and PNG ≈ 0.25 s) runs beside the command's "
+                     "own (imports, simulate(), the 43 output signals, the CSV: ≈ 0.6 s CPU) and is the longer one: "
+                     "with a free core for each process the wall time is about that chain, and on this shared "
+                     "machine it follows the load average (both processes wait for a core).")
     t = tg.get("campaign")
     if t and not t["met"]:
         cp = c.get("campaign", {})

@@ -339,7 +339,6 @@ S._DASHBOARD_CODE = S._DASHBOARD_CODE.replace(
     "        r = _png(self, *a); sys.stderr.write('png %.6f %.6f\\n' % (time.time(), time.process_time())); return r\n"
     "    plots._DashboardFigure.__init__, plots._DashboardFigure.png = _i, _p\n"
     "    status = plots.serve_dashboard")
-import analysis.io as IO, analysis.simulation as SIM, analysis.plots as PL
 def wrap(mod, name, label):
     f = getattr(mod, name)
     def g(*a, **k):
@@ -349,22 +348,25 @@ _start = S.start_dashboard_process
 def start():
     r = _start(); mark("dashboard process started"); return r
 S.start_dashboard_process = start
-_build = SIM.simulate
-def sim(*a, **k):
-    mark("imports and parser"); r = _build(*a, **k); mark("simulate()"); return r
-SIM.simulate = sim
-wrap(PL, "dashboard_traces", "43 output signals evaluated, traces handed over")
-wrap(IO, "csv_g9", "CSV text formatted")
-_png = S.DashboardProcess.png
-def png(self):
-    r = _png(self); mark("dashboard PNG received")
-    for line in self._answer[1].decode().splitlines():
-        k, t, c = line.split()
-        child.append((k, float(t) - T0, float(c)))
-    return r
 child = []
-S.DashboardProcess.png = png
-wrap(IO, "atomic_write_files", "files written")
+_run = S.run
+def run(args):
+    mark("imports and parser")        # analysis is imported by now (the parser's modules); patch it here
+    import analysis.io as IO, analysis.simulation as SIM, analysis.plots as PL
+    wrap(SIM, "simulate", "simulate()")
+    wrap(PL, "dashboard_traces", "43 output signals evaluated, traces handed over")
+    wrap(IO, "csv_g9", "CSV text formatted")
+    wrap(IO, "atomic_write_files", "files written")
+    _png = S.DashboardProcess.png
+    def png(self):
+        r = _png(self); mark("dashboard PNG received")
+        for line in self._answer[1].decode().splitlines():
+            k, t, c = line.split()
+            child.append((k, float(t) - T0, float(c)))
+        return r
+    S.DashboardProcess.png = png
+    return _run(args)
+S.run = run
 from ehsa.cli import main
 rc = main(["simulate", "--out", sys.argv[1]])
 print(json.dumps({"rc": rc, "parent": marks, "child": child}))
