@@ -139,7 +139,10 @@ def readme_section(res) -> str:
                  "≈ 10 ms); signals "
                  "are computed only when asked for; the default tolerances are rtol 1e-4 / atol 1e-5 (rod and "
                  "load velocities 10× tighter), which keep the rod within 0.1 µm of a 1e-10 reference on the "
-                 "three thesis scenarios (a test).")
+                 "three thesis scenarios (a test). `ehsa simulate` draws its dashboard in a second process "
+                 "started with the command (matplotlib is imported there while the command imports CasADi and "
+                 "simulates), formats the CSV with a vectorised `%.9g` formatter (the same text) while the "
+                 "dashboard is drawn, and writes both files together at the end.")
     lines.append("")
     miss = [t for t in res.get("targets", []) if not t["met"] and t["id"] in new_ids]
     if miss:
