@@ -295,7 +295,7 @@ def csv_rows_g9(cols, block_rows=256) -> bytes:
     -------
     bytes
         ASCII, the same characters as ``"\\n".join(",".join("%.9g" % x for x in row) for row in cols) + "\\n"``
-        (and as ``numpy.savetxt(fmt="%.9g", delimiter=",")``), ≈ 2.5× faster than that Python loop.
+        (and as ``numpy.savetxt(fmt="%.9g", delimiter=",")``), ≈ 2× faster than that Python loop (48 columns × 10 001 rows: 0.07 s against 0.14–0.16 s CPU).
     """
     cols = np.asarray(cols, dtype=float)
     if cols.ndim != 2:
