@@ -190,7 +190,8 @@ def _trailing_zeros(width):
 def _csv_masks():
     rows = []
     for neg in (0, 1):
-        for form in range(135):            # 0–116 fixed: (e + 4)·9 + nd − 1; 117–134 exponent: 117 + (nd − 1)·2 + (|e| ≥ 100)
+        # form 0–116: fixed, (e + 4)·9 + nd − 1; 117–134: exponent notation, 117 + (nd − 1)·2 + (|e| ≥ 100)
+        for form in range(135):
             k = np.zeros(36, bool)
             k[2], k[34] = bool(neg), True
             if form < 117:
@@ -295,7 +296,8 @@ def csv_rows_g9(cols, block_rows=256) -> bytes:
     -------
     bytes
         ASCII, the same characters as ``"\\n".join(",".join("%.9g" % x for x in row) for row in cols) + "\\n"``
-        (and as ``numpy.savetxt(fmt="%.9g", delimiter=",")``), ≈ 2× faster than that Python loop (48 columns × 10 001 rows: 0.07 s against 0.14–0.16 s CPU).
+        (and as ``numpy.savetxt(fmt="%.9g", delimiter=",")``), ≈ 2× faster than that Python loop
+        (48 columns × 10 001 rows: 0.07 s against 0.14–0.16 s CPU).
     """
     cols = np.asarray(cols, dtype=float)
     if cols.ndim != 2:
