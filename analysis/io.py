@@ -169,14 +169,14 @@ def atomic_write_files(contents):
 # CSV text of floats, the same characters as "%.9g" (numpy.savetxt(fmt="%.9g")), vectorised
 # ------------------------------------------------------------------------------------------------
 # Each value becomes a 36-byte slot of nine 32-bit words that holds every character it could need,
-#   byte  2 '-' | 3 '0' | 4–12 digits d0…d8 | 13 '.' | 14–16 '000' | 20–28 d0…d8 | 29 'e' | 30 sign |
-#         31–33 exponent digits | 34 ',' or '\n'
+#   byte  2 '-' | 3 '0' | 4–12 digits d0…d8 (integer part, or the leading digit) | 13 '.' | 14–16 '000' |
+#         20–28 d0…d8 again (the fraction's digits) | 29 'e' | 30 sign | 31–33 exponent digits | 34 ',' or '\n'
 # and a mask chosen by the value's form (fixed or exponent notation, decimal exponent, significant
 # digits, sign) keeps the characters of its "%.9g" text; the kept bytes in order are the CSV.  The nine
 # significant digits are round(|v|·10^(8−e)) with e = ⌊log10|v|⌋: the product carries a relative error
 # ≤ 2.3e-16 (≤ 2.3e-7 on a 9-digit integer), so wherever its fraction is further than _CSV_TIE from ½
-# it rounds as the exact binary value does; values nearer a tie, zero-free specials (nan, ±inf) and
-# tiny ones (< 1e-290, where 10^(8−e) leaves the normal range) are formatted by Python itself.
+# it rounds as the exact binary value does; values nearer a tie, nan, ±inf and tiny ones (< 1e-290,
+# where 10^(8−e) leaves the normal range) are formatted by Python itself; ±0 is "0" / "-0".
 
 def _words(strings):
     return np.frombuffer(b"".join(strings), dtype=np.uint8).reshape(len(strings), 4).copy().view(np.uint32).ravel()
