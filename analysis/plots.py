@@ -132,6 +132,18 @@ class _DashboardFigure:
         self.axes[7].set_xlabel("time [ms]")
         fig.subplots_adjust(left=0.07, right=0.985, bottom=0.05, top=0.95, wspace=0.22, hspace=0.12)
 
+    def make_ticks(self, y_ticks=DASHBOARD_YBINS, x_ticks=6):
+        """Create tick artists the drawing will use anyway (it creates them on demand and reuses these).
+
+        Called by :func:`serve_dashboard` while it waits for the traces; the PNG is the same with or
+        without it (a test).  A panel's y axis (≤ 5 bins) usually needs 6–7 tick artists and the time
+        axis 7–8, so these are rarely made in vain (≈ 1 ms each).
+        """
+        for axx in self.axes:
+            axx.yaxis.get_major_ticks(y_ticks)
+        for axx in self.axes[-2:]:
+            axx.xaxis.get_major_ticks(x_ticks)
+
     def _time_grid(self):
         import matplotlib as mpl
         from matplotlib.collections import LineCollection
@@ -182,10 +194,10 @@ def dashboard(res, path, title=""):
 def serve_dashboard(stdin, stdout):
     """The loop of the dashboard process of ``ehsa simulate``: import, wait, draw, answer.
 
-    Imports matplotlib and builds the empty figure at once (while the caller simulates), then reads one
-    pickled request ``{"traces": ..., "title": ...}`` from ``stdin`` and writes one pickled answer,
-    ``("ok", png_bytes)`` or ``("error", message)``, to ``stdout``.  An empty ``stdin`` (the caller
-    gave up) ends it quietly.
+    Imports matplotlib and builds the empty figure and its ticks at once (while the caller simulates),
+    then reads one pickled request ``{"traces": ..., "title": ...}`` from ``stdin`` and writes one
+    pickled answer, ``("ok", png_bytes)`` or ``("error", message)``, to ``stdout``.  An empty
+    ``stdin`` (the caller gave up) ends it quietly.
 
     Parameters
     ----------
@@ -200,6 +212,7 @@ def serve_dashboard(stdin, stdout):
     import pickle
     try:
         fig = _DashboardFigure()
+        fig.make_ticks()            # while the caller is still simulating (most runs)
         data = stdin.read()
         if not data:
             return 0
