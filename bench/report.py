@@ -231,7 +231,7 @@ def speed_section(res) -> list:
               + (f"; 1-min load average {', '.join(f'{x:.1f}' for x in cl['load_average_1min'])}"
                  if cl.get("load_average_1min") else "") + "). Phases of the same "
               "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + "."
-              + (f" ({cl['note']}.)" if cl.get("note") else ""), ""]
+              + (f" {cl['note'][:1].upper()}{cl['note'][1:]}." if cl.get("note") else ""), ""]
     cp = c.get("campaign", {})
     if "wall_s" in cp:
         L += ["### Nonlinear frequency campaign", "",

@@ -436,10 +436,10 @@ def cli_cold(rounds=3) -> dict:
             "cpu_median_s": float(np.median(cpus)), "threshold_s": 1.5,
             "load_average_1min": [float(x) for x in loads],
             "phases_s": ph,
-            "note": ("each round a fresh process; the compiled integrator reloaded from the on-disk cache; CPU "
-                     "counts both processes (the command and its dashboard process); the dashboard is drawn "
-                     "in a second process started with the command, so the parent's and the child's phases "
-                     "overlap (child times are from the parent's start)")}
+            "note": ("each round a fresh process, the compiled integrator reloaded from the on-disk cache; the "
+                     "CPU counts both processes, the command (parent) and the dashboard process (child) it starts "
+                     "at once; their phases overlap, each parent phase is the wall time since the previous one, "
+                     "the child's first is counted from the parent's start")}
 
 
 def campaign(workers=2, points=40, log=None) -> dict:
