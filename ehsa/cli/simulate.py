@@ -229,7 +229,8 @@ def run(args) -> int:
         res = simulate(signal, t_end=args.t_end, conditions=cond, params=params, scas=(args.scas == "on"), f_ext=f_ext,
                        dt_out=min(1e-4, args.t_end / 200), scenario=f"simulate {signal.kind}")
         names = res.names
-        res.signals.evaluate(names)                 # every output signal in one pass (the CSV needs them all)
+        if hasattr(res.signals, "evaluate"):
+            res.signals.evaluate(names)             # every output signal in one pass (the CSV needs them all)
         plotter.request(dashboard_traces(res), f"{signal.kind}, {cond.fluid}, {args.temperature:g} °C, "
                                                f"Ps {cond.supply_pressure / 1e6:g} MPa")
         csv = csv_g9(["t"] + names, [res.t] + [res[n] for n in names])    # while the dashboard is drawn
