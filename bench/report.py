@@ -140,7 +140,10 @@ def readme_section(res) -> str:
                  "≈ 10 ms); signals "
                  "are computed only when asked for; the default tolerances are rtol 1e-4 / atol 1e-5 (rod and "
                  "load velocities 10× tighter), which keep the rod within 0.1 µm of a 1e-10 reference on the "
-                 "three thesis scenarios (a test).")
+                 "three thesis scenarios (a test). `ehsa simulate` draws its dashboard in a second process "
+                 "started with the command (matplotlib is imported there while the command imports CasADi and "
+                 "simulates), formats the CSV with a vectorised `%.9g` formatter (the same text) while the "
+                 "dashboard is drawn, and writes both files together at the end.")
     lines.append("")
     miss = [t for t in res.get("targets", []) if not t["met"] and t["id"] in new_ids]
     if miss:
@@ -225,8 +228,11 @@ def speed_section(res) -> list:
         ph = cl.get("phases_s", {})
         L += ["### `ehsa simulate` from process start", "",
               f"`{cl['command']}`: {_rng(cl['wall'])} wall, CPU {_s(cl['cpu_median_s'])} "
-              f"(median of {cl['wall']['n']} fresh processes; threshold {cl['threshold_s']:g} s). Phases of the same "
-              "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + ".", ""]
+              f"(median of {cl['wall']['n']} fresh processes; threshold {cl['threshold_s']:g} s"
+              + (f"; 1-min load average {', '.join(f'{x:.1f}' for x in cl['load_average_1min'])}"
+                 if cl.get("load_average_1min") else "") + "). Phases of the same "
+              "work in a probe process: " + "; ".join(f"{k} {_s(v)}" for k, v in ph.items()) + "."
+              + (f" {cl['note'][:1].upper()}{cl['note'][1:]}." if cl.get("note") else ""), ""]
     cp = c.get("campaign", {})
     if "wall_s" in cp:
         L += ["### Nonlinear frequency campaign", "",
@@ -316,10 +322,11 @@ def _misses(res) -> list:
         ph = t.get("phases_s") or {}
         out.append(f"- **`ehsa simulate`: {_s(t['value'])} against ≤ 1.5 s.** Phases: "
                    + "; ".join(f"{k} {_s(v)}" for k, v in ph.items())
-                   + ". The simulation itself is a small part; the CSV (48 columns × 10 001 rows of %.9g text, "
-                     "≈ 0.1 s of it evaluating the 43 output signals) and the matplotlib dashboard (its import "
-                     "alone ≈ 0.35–0.45 s CPU; drawing with display-decimated traces and no tight_layout) take "
-                     "most of it; on this shared machine the wall time is 2–3× the CPU time.")
+                   + ". The dashboard is drawn by a second process started with the command: its chain (python -S, "
+                     "numpy and matplotlib imports ≈ 0.5 s CPU, drawing and PNG ≈ 0.25 s) runs beside the command's "
+                     "own (imports, simulate(), the 43 output signals, the CSV: ≈ 0.6 s CPU) and is the longer one: "
+                     "with a free core for each process the wall time is about that chain, and on this shared "
+                     "machine it follows the load average (both processes wait for a core).")
     t = tg.get("campaign")
     if t and not t["met"]:
         cp = c.get("campaign", {})

@@ -25,7 +25,8 @@ class _Parser(argparse.ArgumentParser):
         raise CLIError(message)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only=None) -> argparse.ArgumentParser:
+    """The ``ehsa`` parser; ``only`` (a command name) builds just that subcommand (its module alone imported)."""
     parser = _Parser(prog="ehsa", description="Compact jet-pipe EHSA for helicopter SCAS: simulate, validate, analyse, size.",
                      epilog="example:\n  ehsa validate --out out/validation\n"
                             "`ehsa COMMAND --help` shows the options and examples of each command.",
@@ -34,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ehsa {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     for name in COMMANDS + OPTIONAL_COMMANDS:
+        if only is not None and name != only:
+            continue
         try:
             mod = importlib.import_module(f"ehsa.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -88,7 +91,12 @@ def main(argv=None) -> int:
             # argparse turns "--opt=--" into an empty list instead of an error
             if isinstance(tok, str) and tok.startswith("--") and tok.endswith("=--"):
                 raise CLIError(f"argument {tok[:-3]}: '--' is not a valid value")
-        parser = build_parser()
+        if argv[:1] == ["simulate"] and not {"-h", "--help"} & set(argv):
+            from ehsa.cli import simulate     # its plotting process starts first, to overlap with the rest
+            simulate.start_dashboard_process()
+        # a known command's parser alone (the other commands' modules and their imports are not loaded)
+        first = argv[0] if argv and isinstance(argv[0], str) and "_" not in argv[0] else ""
+        parser = build_parser(first.replace("-", "_") if first.replace("-", "_") in COMMANDS + OPTIONAL_COMMANDS else None)
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
             parser.print_help()
@@ -121,6 +129,9 @@ def main(argv=None) -> int:
         kind = "simulation failed" if isinstance(exc, SimulationError) else f"internal error ({type(exc).__name__})"
         print(f"ehsa: {kind}: {str(exc).splitlines()[0] if str(exc) else ''}", file=sys.stderr)
         return 1
+    finally:
+        if "ehsa.cli.simulate" in sys.modules:     # a plotting process no run took (bad arguments)
+            sys.modules["ehsa.cli.simulate"].stop_dashboard_process()
 
 
 if __name__ == "__main__":
