@@ -62,6 +62,11 @@ BW_GRID = (0.02, 0.1, 0.3, 0.5, 0.7, 0.85, 1.0)
 # BW_GRID let a 404 Hz claim pass with the first crossing at 121 Hz); --refine adds any crossing it misses
 BW_FRACTIONS_DENSE = tuple(float(v) for v in np.round(np.geomspace(0.005, 1.0, 25), 6))
 _W_UNIT = 2 * math.pi * 100.0       # NLP scaling of the crossover frequencies
+# Continuation of the large-step slew constraint over the key corners (fractions λ of the required speed): a
+# direct jump from the nominal design (whose rod barely moves at −40 °C) to λ = 1 does not converge, steps of
+# ≈ 0.1 converge in 10–40 iterations each; the first step that does not converge (in SLEW_STEP_MAX_ITER) ends it
+SLEW_CONTINUATION = (0.6, 0.7, 0.75, 0.8, 0.9, 1.0)
+SLEW_STEP_MAX_ITER = 150
 # A fixed bandwidth target is checked on the absolute 1-2-5 series below it plus the target itself, so that
 # the frequencies checked for a lower target are a subset of those for a higher one (nested feasible sets:
 # a Pareto front over the target is monotone even where the closed loop dips below the target, e.g. at
@@ -143,6 +148,100 @@ def _blocked_states(model, free_static, wb, w, x_jp_max):
 
 
 
+def _moving_states(model, free_static, wm, w, x_jp_max, x_pos, v):
+    """Scaled state vector of the rod moving at speed ``v`` through ``x_pos`` with the jet pipes at full
+    deflection (the load mass moving with it, no load force): the ``free_static`` states (chamber and nozzle
+    pressures) from ``wm``, everything else from the equilibrium ``w``."""
+    names_x = model.state_names
+    sc = model.state_scale
+    xs = []
+    for i, n in enumerate(names_x):
+        if n in free_static:
+            xs.append(wm[free_static.index(n)])
+        elif n.startswith("x_jp"):
+            xs.append(x_jp_max / sc[i])
+        elif n.startswith("v_jp"):
+            xs.append(0)
+        elif n in ("x", "x_load"):
+            xs.append(x_pos / sc[i])
+        elif n in ("v", "v_load"):
+            xs.append(v / sc[i])
+        else:
+            xs.append(w[i])
+    return ca.vertcat(*xs)
+
+
+SLEW_FREE = ("p1", "p2", "v")
+
+
+def slew_free_states(model):
+    """Unknowns of the full-deflection slew state: the chamber pressures and the rod speed."""
+    return list(SLEW_FREE)
+
+
+def slew_inputs(model, P, ws, free):
+    """Input vector of the slew state: the seal's running friction at the slew speed, g(v) = F_st(p1, p2)·
+    (1 + a·e^{−(v/v_s)²}) of §2.4 (the LuGre law in steady sliding, ż = 0), applied through ``f_ext`` to the
+    *sliding* model (whose own friction is the viscous slope γ·v): one smooth friction law for v > 0, with no
+    break-away fold at v = 0 (where the rest model's bristle is)."""
+    sc = model.state_scale
+    names_x = model.state_names
+    p1 = ws[free.index("p1")] * sc[names_x.index("p1")]
+    p2 = ws[free.index("p2")] * sc[names_x.index("p2")]
+    v = ws[free.index("v")] * sc[names_x.index("v")]
+    f_run = actuator.stribeck_level(P, actuator.seal_friction_level(P, p1, p2), v)
+    u0 = model.input_vector()
+    i_f = model.input_names.index("f_ext")
+    return ca.vertcat(*[(-f_run if i == i_f else u0[i]) for i in range(len(u0))])
+
+
+def _slew_states(model, free, ws, w, x_jp_max, x_pos):
+    """Scaled state vector of the *slew* state: both jet pipes on full deflection ``x_jp_max`` (the loop
+    saturated by a large error), the rod at ``x_pos`` moving at the constant speed v = ``ws[free.index("v")]``
+    with the load mass moving with it (x_load = x, v_load = v: no load force at constant speed), the chamber
+    pressures from ``ws``, everything else from the equilibrium ``w`` -- the nozzle pressures and supply flows
+    too: the jet discharges into the casing, so its flow does not depend on the deflection or the chambers;
+    the controller, LVDT and coil states do not act once the jet pipe is on its stop."""
+    names_x = model.state_names
+    sc = model.state_scale
+    iv = names_x.index("v")
+    xs = []
+    for i, n in enumerate(names_x):
+        if n in free:
+            xs.append(ws[free.index(n)])
+        elif n.startswith("x_jp"):
+            xs.append(x_jp_max / sc[i])
+        elif n.startswith("v_jp"):
+            xs.append(0)
+        elif n in ("x", "x_load"):
+            xs.append(x_pos / sc[i])
+        elif n == "v_load":
+            xs.append(ws[free.index("v")] * sc[iv] / sc[i])
+        else:
+            xs.append(w[i])
+    return ca.vertcat(*xs)
+
+
+@functools.lru_cache(maxsize=32)
+def slew_solver(model, x_pos):
+    """Newton rootfinder of the slew state of ``model`` (the sliding model) at rod position ``x_pos``:
+    ``ws = rf(ws_guess, w_eq, p)`` with ws = scaled [p1, p2, v], w_eq the centred equilibrium [x; z] (its
+    nozzle pressures, supply flows and the fixed states) and p the parameter vector.  Three equations: the
+    chamber pressure rates and the rod acceleration vanish (§2.3 receiver flows against A·v and the leakage,
+    §2.4 force balance of pressure, springs at x_pos and the running friction)."""
+    free = slew_free_states(model)
+    nx, nz = model.x.numel(), model.z.numel()
+    ws = ca.SX.sym("ws", len(free))
+    w = ca.SX.sym("w", nx + nz)
+    p = model.p
+    P = {n: p[i] for i, n in enumerate(model.param_names)}
+    xs = _slew_states(model, free, ws, w, P["x_jp_max"], x_pos)
+    ode, _ = model.residual_function(steady=False)(xs, w[nx:], slew_inputs(model, P, ws, free), p, 0)
+    res = ca.vertcat(*[ode[model.state_names.index(n)] for n in free])
+    return ca.rootfinder("slew", "newton", ca.Function("slew_res", [ws, w, p], [res]),
+                         {"error_on_fail": True, "max_iter": 60, "abstol": 1e-10})
+
+
 def _crossovers(A, B, C, D):
     """Gain crossover (first |L| = 1 from above) and the following phase crossover (Im L = 0, Re L < 0) [Hz] of
     a numeric SISO open loop, from a log grid 0.1 Hz … 20 kHz refined by linear interpolation (starting values)."""
@@ -218,10 +317,16 @@ class SizingProblem:
     extra_bandwidth : dict, optional
         Corner index → extra frequencies [Hz] (fixed targets) or fractions (bandwidth objective) at which the
         bandwidth is imposed besides the grid (added by ``--refine`` where the verification found a dip).
+    pole_constraint : bool
+        Impose the integrator eigenpair (λ ≤ −pole_margin) at every corner and margin regime.
+    slew_margins : dict, optional
+        Corner index → margin of the large-step slew constraint there (default ``req.slew_margin``; raised
+        by ``--refine`` at a corner whose measured large step was too slow).
     """
 
     def __init__(self, req: Requirements, params: ParameterSet | None = None, objective: str = "mass",
-                 springs: str = "caged", extra_bandwidth: dict | None = None, pole_constraint: bool = True):
+                 springs: str = "caged", extra_bandwidth: dict | None = None, pole_constraint: bool = True,
+                 slew_margins: dict | None = None, slew_constraint: bool = True):
         import time
         t0, c0 = time.perf_counter(), time.process_time()
         if objective not in OBJECTIVES:
@@ -236,6 +341,8 @@ class SizingProblem:
         self.eq_regimes = ["rest"] + [r for r in self.regimes if r != "rest"]
         self.extra_bandwidth = {int(k): sorted(set(float(f) for f in v)) for k, v in (extra_bandwidth or {}).items()}
         self.pole_constraint = bool(pole_constraint)
+        self.slew_margins = {int(k): float(v) for k, v in (slew_margins or {}).items()}
+        self.slew_constraint = bool(slew_constraint)
         cond = Conditions(fluid=req.fluid, temperature=req.temperature, supply_pressure=req.supply_pressure,
                           return_pressure=req.return_pressure)
         cond.validate()
@@ -254,6 +361,11 @@ class SizingProblem:
         self.build_cpu = time.process_time() - c0
 
     # ------------------------------------------------------------------------------------------
+    def slew_margin(self, k) -> float:
+        """Margin of the large-step slew constraint at corner ``k`` (``req.slew_margin`` unless ``--refine``
+        raised it there from a measured step time)."""
+        return self.slew_margins.get(int(k), float(self.req.slew_margin))
+
     def model_options(self, regime: str = "rest") -> dict:
         """Structural model options of ``regime`` (``friction_law="viscous"`` for sliding)."""
         o = dict(self.opts)
@@ -316,7 +428,7 @@ class SizingProblem:
             return v
 
         self.layout = {"nd": nd, "corners": []}
-        stall_all, q_all, P0 = [], [], None
+        stall_all, q_all, slew_all, P0 = [], [], [], None
         psmax = max(c.supply_pressure for c in self.corners)
         for k, corner in enumerate(self.corners):
             lay = {}
@@ -359,6 +471,28 @@ class SizingProblem:
             f_buckle = math.pi ** 2 * req.rod_modulus * i_rod / P["L_rod"] ** 2
             add((f_buckle - req.buckling_safety * stall) / 1e3, 0.0, ca.inf, "rod_buckling", k)
             stall_all.append(stall)
+            # ---- large-step slew at full jet-pipe deflection (the step's rate limit, §2.3–2.4) -------------
+            # the jet pipes on their stop, the rod at the step's end position (largest spring force on the way)
+            # moving at a constant speed v against friction (LuGre in steady sliding) and springs, the
+            # chambers fed by the stopped jet pipes' receiver flows at the corner's viscosity and pressures
+            # the required speed v_req = (1 + margin)·step/settling time imposed on the rod at the step's end
+            # position: the chamber pressures at which the stopped jet pipes deliver A·v_req (the blocked-load
+            # state generalised from v = 0 to v_req: a point of the load characteristic, unique like it), and
+            # the force left there after the springs and the running seal friction must be ≥ 0 -- the
+            # slew speed at full deflection is then ≥ v_req (the available force falls with the speed)
+            v_req = (1 + self.slew_margin(k)) * req.large_step_m / req.step_settling_max_s
+            wm = var(f"wm_{k}", len(free_static) + mc_r.z.numel())
+            xm = _moving_states(mc_r, free_static, wm, w_r, P["x_jp_max"], req.large_step_m, v_req)
+            ode_m, alg_m = mc_r.residual_function(steady=True)(xm, wm[len(idx_free):], u0, p, 0)
+            add(ca.vertcat(ode_m[idx_free], alg_m), 0.0, 0.0, "slew_state", k)
+            p1m = wm[free_static.index("p1")] * sc[ip1]
+            p2m = wm[free_static.index("p2")] * sc[ip2]
+            f_spring_x = actuator.spring_force(P, req.large_step_m, self.springs)
+            f_fric_m = actuator.stribeck_level(P, actuator.seal_friction_level(P, p1m, p2m), v_req) + P["b_visc"] * v_req
+            f_slew = (p1m - p2m) * area - f_spring_x - f_fric_m
+            add(f_slew / 100.0, 0.0 if self.slew_constraint else -ca.inf, ca.inf, "large_step_slew", k)
+            lay["slew"] = f"wm_{k}"
+            slew_all.append(f_slew)
             # ---- inlet flow at the null ----------------------------------------------------------------
             wq = w_r
             iq = mc_q.alg_names.index("q_in1")
@@ -441,10 +575,10 @@ class SizingProblem:
         q_v = ca.vertcat(*q_all)
         self.report_fn = ca.Function("report", [xvar], [m_moving, volume, ca.mmin(stall_v), ca.mmax(q_v), f_fric,
                                                         f_rec, f_buckle])
-        self.corner_fn = ca.Function("corner_figures", [xvar], [stall_v, q_v])
+        self.corner_fn = ca.Function("corner_figures", [xvar], [stall_v, q_v, ca.vertcat(*slew_all)])
         self.solver = None
 
-    def _make_solver(self, x0, warm=False):
+    def _make_solver(self, x0, warm=False, max_iter=None):
         """The Ipopt solver; the eigenpair residuals are row-scaled by the starting point's |A| (numeric)."""
         g = ca.vertcat(*self._g_list)
         scale = np.ones(g.numel())
@@ -466,8 +600,11 @@ class SizingProblem:
             opts.update({"ipopt.mu_init": 1e-5, "ipopt.warm_start_init_point": "yes",
                          "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
                          "ipopt.warm_start_mult_bound_push": 1e-9})
+        if max_iter is not None:
+            opts["ipopt.max_iter"] = int(max_iter)
         self.g_scale = scale
         self.solver_warm = warm
+        self.solver_max_iter = max_iter
         self.solver = ca.nlpsol("sizing", "ipopt", {"x": self._xvar, "f": self._obj, "g": g}, opts)
 
     def _numeric_A(self, x, k, rg):
@@ -504,6 +641,17 @@ class SizingProblem:
                     sl = self.blocks[vec]
                     i_I = linear_state_names(self.models(self.corners[k].fluid, key[5:])[0]).index("I_pi")
                     lbx[sl.start + i_I] = ubx[sl.start + i_I] = 1.0
+            if "slew" in lay:
+                # the moving-rod state on its physical branch: chamber pressures above half the return pressure
+                # (the equations also have roots with a cavitating chamber, where the regularised receiver
+                # flows "deliver" any speed), nozzle pressures between return and supply
+                mr, _ = self.models(self.corners[k].fluid, "rest")
+                sl = self.blocks[lay["slew"]]
+                c = self.corners[k]
+                names_x = mr.state_names
+                for j, n in enumerate(["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]):
+                    s_ = mr.state_scale[names_x.index(n)]
+                    lbx[sl.start + j], ubx[sl.start + j] = 0.5 * c.return_pressure / s_, c.supply_pressure / s_
         lbx[self.blocks["fbw"]], ubx[self.blocks["fbw"]] = 0.01, 50.0
         return lbx, ubx
 
@@ -555,6 +703,9 @@ class SizingProblem:
                         x0[self.blocks[vec]] = sp[1]
             mc_r, _ = self.models(corner.fluid, "rest")
             x0[self.blocks[f"wb_{k}"]] = self._blocked_state(w_rest, ps, mc_r)
+            v_req = (1 + self.slew_margin(k)) * self.req.large_step_m / self.req.step_settling_max_s
+            x0[self.blocks[f"wm_{k}"]] = self._blocked_state(w_rest, ps, mc_r, moving=(self.req.large_step_m, v_req),
+                                                            start=x0[self.blocks[f"wb_{k}"]])
         x0[self.blocks["fbw"]] = self.req.bandwidth_hz / 100.0
         return x0
 
@@ -584,9 +735,11 @@ class SizingProblem:
             raise SimulationError("no physical equilibrium found (a chamber pressure ≤ 0)")
         return w0
 
-    def _blocked_state(self, w0, ps, mc=None):
+    def _blocked_state(self, w0, ps, mc=None, moving=None, start=None):
         """Blocked-load static state at full jet-pipe deflection (Newton; a continuation in the deflection from
-        the null when a direct start fails, e.g. for a far-off design at −40 °C)."""
+        the null when a direct start fails, e.g. for a far-off design at −40 °C).  With ``moving = (x, v)``
+        the same chamber and nozzle pressures for the rod moving at speed v through x (the slew state of the
+        NLP), by Newton from ``start`` (the blocked state) and, failing that, a continuation in v from 0."""
         mc = self.mc if mc is None else mc
         names_x = mc.state_names
         free_static = ["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]
@@ -594,10 +747,21 @@ class SizingProblem:
         wb = ca.SX.sym("wb", len(free_static) + mc.z.numel())
         xj = ca.SX.sym("xj")
         pvec = mc.parameter_vector(ps)
-        xs = _blocked_states(mc, free_static, wb, w0, xj)
+        if moving is None:
+            xs = _blocked_states(mc, free_static, wb, w0, xj)
+        else:
+            xs = _moving_states(mc, free_static, wb, w0, float(ps["x_jp_max"]), moving[0], xj)
         ode, alg = mc.residual_function(steady=True)(xs, wb[len(idx_free):], mc.input_vector(), pvec, 0)
         rf = ca.rootfinder("blk", "newton", ca.Function("r", [wb, xj], [ca.vertcat(ode[idx_free], alg)]),
                            {"error_on_fail": True, "max_iter": 100})
+        if moving is not None:
+            try:
+                return np.array(rf(start, moving[1])).ravel()
+            except RuntimeError:
+                cur = np.asarray(start, float)
+                for s_ in np.linspace(0.1, 1.0, 10):
+                    cur = np.array(rf(cur, s_ * moving[1])).ravel()
+                return cur
         nx = mc.x.numel()
         null = np.concatenate([w0[idx_free], w0[nx:]])
         x_full = float(ps["x_jp_max"])
@@ -613,6 +777,43 @@ class SizingProblem:
         for s_ in np.linspace(0.05, 1.0, 20):
             cur = np.array(rf(cur, s_ * x_full)).ravel()
         return cur
+
+    def slew_speeds(self, x):
+        """Rod slew speed [m/s] at full jet-pipe deflection at the step's end position, per corner, of the design
+        in ``x`` (:func:`slew_solver`: Newton from a few starts about the centred equilibrium, kept on the
+        physical branch with chamber pressures between half the return pressure and the supply).  A report
+        figure: the NLP imposes the equivalent force margin at the required speed."""
+        x = np.asarray(x, float)
+        d = x[self.blocks["d"]]
+        out = []
+        for k, corner in enumerate(self.corners):
+            mc_r, _ = self.models(corner.fluid, "rest")
+            mc_s, _ = self.models(corner.fluid, "sliding")
+            w_r = x[self.blocks[f"w_rest_{k}"]]
+            nx = mc_r.x.numel()
+            w_fix = np.array([w_r[mc_r.state_names.index(n)] for n in mc_s.state_names] + list(w_r[nx:]))
+            ws = self._slew_state(w_fix, self.corner_params(d, k), mc_s, corner)
+            out.append(float(ws[2]) * mc_s.state_scale[mc_s.state_names.index("v")] if ws is not None else math.nan)
+        return np.array(out)
+
+    def _slew_state(self, w_fix, ps, mc, corner):
+        """Scaled [p1, p2, v] of the slew state of design ``ps`` (see :func:`slew_solver`)."""
+        rf = slew_solver(mc, float(self.req.large_step_m))
+        names = mc.state_names
+        sc = np.array([mc.state_scale[names.index(n)] for n in SLEW_FREE])
+        pv = mc.parameter_vector(ps)
+        p1e, p2e = (w_fix[names.index(n)] for n in ("p1", "p2"))
+        best = None
+        for f1, f2, v in ((1.3, 0.7, 0.01), (1.6, 0.6, 0.02), (1.1, 0.9, 0.002), (2.0, 0.5, 0.05), (1.0, 1.0, 0.0)):
+            try:
+                ws = np.array(rf(np.array([p1e * f1, p2e * f2, v / sc[2]]), w_fix, pv)).ravel()
+            except RuntimeError:
+                continue
+            p1, p2 = ws[0] * sc[0], ws[1] * sc[1]
+            if 0.5 * corner.return_pressure <= min(p1, p2) and max(p1, p2) <= corner.supply_pressure:
+                return ws
+            best = ws if best is None else best
+        return best
 
     def key_corners(self) -> list:
         """Indices of the corners that usually bind: the most viscous fluid state at the lowest supply and highest
@@ -646,46 +847,73 @@ class SizingProblem:
             return self._solve(x0, warm=warm)
         import copy
         nominal = Corner(self.req.fluid, self.req.temperature, self.req.supply_pressure, self.req.return_pressure)
+        # (corners, slew fraction λ: the slew constraint at λ·v_req, None = off, continuation step?)
         plan = []
         if self.corners != [nominal]:
-            plan.append([nominal])
+            plan.append(([nominal], 1.0, False))
         if len(self.corners) > 3:
-            plan.append([self.corners[k] for k in self.key_corners()])
+            key = [self.corners[k] for k in self.key_corners()]
+            plan.append((key, None, False))
+            plan += [(key, lam, True) for lam in SLEW_CONTINUATION]
         stages, d = [], None
         nd = len(self.names)
         fbw = None
-        for cs in plan:
+        lam_reached = 1.0 if len(self.corners) <= 3 else None
+
+        def sub_problem(cs, lam):
             r1 = copy.copy(self.req)
             r1.corners = list(cs)
             extra = {i: self.extra_bandwidth[self.corners.index(c)] for i, c in enumerate(cs)
                      if c in self.corners and self.corners.index(c) in self.extra_bandwidth}
             # the stages find a feasible design at the fixed target (for the bandwidth objective: the mass
             # optimum at req.bandwidth_hz, whose f_bw starts the last stage); the last stage has the objective
-            sub = SizingProblem(r1, params=self.params0, objective="mass" if self.objective == "bandwidth" else
-                                self.objective, springs=self.springs,
-                                extra_bandwidth={} if self.objective == "bandwidth" else extra,
-                                pole_constraint=self.pole_constraint)
+            return SizingProblem(r1, params=self.params0, objective="mass" if self.objective == "bandwidth" else
+                                 self.objective, springs=self.springs,
+                                 extra_bandwidth={} if self.objective == "bandwidth" else extra,
+                                 pole_constraint=self.pole_constraint,
+                                 slew_margins={i: (self.slew_margin(self.corners.index(c)) if lam in (None, 1.0)
+                                                   else lam * (1 + self.slew_margin(self.corners.index(c))) - 1)
+                                               for i, c in enumerate(cs) if c in self.corners},
+                                 slew_constraint=lam is not None)
+
+        for cs, lam, cont in plan:
+            if cont and lam_reached is not None and lam_reached < 0:
+                continue                # the continuation stopped: no further steps
+            sub = sub_problem(cs, lam)
             xs = None if d is None else sub.initial_guess(d)
             if xs is not None and fbw is not None:
                 xs[sub.blocks["fbw"]] = fbw
-            rs = sub._solve(xs, warm=d is not None)
-            stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status))
-            if not rs.success and xs is not None:      # the warm start can stall (small barrier): retry cold
+            rs = sub._solve(xs, warm=d is not None, max_iter=SLEW_STEP_MAX_ITER if cont else None)
+            stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status, slew_fraction=lam))
+            if not rs.success and xs is not None and not cont:   # the warm start can stall: retry cold
                 rs = sub._solve(xs, warm=False)
-                stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status, retry="cold"))
+                stages.append(dict(rs.stats, corners=[c.label for c in cs], status=rs.status, retry="cold",
+                                   slew_fraction=lam))
             if rs.success:
                 d = rs.aux["x"][:nd]
                 fbw = None if self.objective == "bandwidth" else rs.aux["x"][sub.blocks["fbw"]]
-        xl = None if d is None else self.initial_guess(d)
+                if cont:
+                    lam_reached = lam
+            elif cont:
+                # the slew requirement cannot be raised further from here: keep the last λ that converged
+                lam_reached = -abs(lam_reached if lam_reached is not None else 0.0) - 1e-12
+        lam_final = 1.0 if lam_reached is None else abs(lam_reached) if lam_reached < 0 else lam_reached
+        if lam_reached is not None and lam_reached < 0 and lam_final < 1e-9:
+            lam_final = None            # not even the first step: the last stage without the slew constraint
+        fin = self if lam_final == 1.0 else sub_problem(self.corners, lam_final)
+        xl = None if d is None else fin.initial_guess(d)
         if xl is not None and fbw is not None:
-            xl[self.blocks["fbw"]] = fbw
-        res = self._solve(xl, warm=xl is not None)
-        stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status))
+            xl[fin.blocks["fbw"]] = fbw
+        res = fin._solve(xl, warm=xl is not None)
+        stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status,
+                           slew_fraction=lam_final))
         if not res.success and xl is not None:
             # a warm start (μ_init 1e-5 at the previous stage's design) can stall in a narrow valley -- which
             # one depends on round-off in the start point; the same start with Ipopt's default barrier does not
-            res = self._solve(xl, warm=False)
-            stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status, retry="cold"))
+            res = fin._solve(xl, warm=False)
+            stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status, retry="cold",
+                               slew_fraction=lam_final))
+        res.aux["slew_fraction"] = lam_final
         tot = lambda key: sum(s_[key] for s_ in stages)
         evals = {}
         for s_ in stages:
@@ -697,11 +925,11 @@ class SizingProblem:
         res.solve_time = res.stats["solve_wall_s"]
         return res
 
-    def _solve(self, x0=None, warm=False) -> SizingResult:
+    def _solve(self, x0=None, warm=False, max_iter=None) -> SizingResult:
         import time
         x0 = self.initial_guess() if x0 is None else np.asarray(x0, float)
-        if self.solver is None or self.solver_warm != warm:
-            self._make_solver(x0, warm=warm)
+        if self.solver is None or self.solver_warm != warm or getattr(self, "solver_max_iter", None) != max_iter:
+            self._make_solver(x0, warm=warm, max_iter=max_iter)
         lbx, ubx = self.bounds()
         x0 = np.clip(x0, lbx, ubx)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -743,11 +971,17 @@ class SizingProblem:
                                          corner=k, value=float(x[j]), lower=-1e6, upper=-self.req.pole_margin,
                                          multiplier=float(lam_x[j]), active=True))
         m, vol, stall, q, ff, frec, fb = (float(v) for v in self.report_fn(x))
-        stall_c, q_c = (np.array(v).ravel() for v in self.corner_fn(x))
+        stall_c, q_c, fslew_c = (np.array(v).ravel() for v in self.corner_fn(x))
+        slew_c = self.slew_speeds(x)
         per_corner = []
         for k, c in enumerate(self.corners):
             lay = self.layout["corners"][k]
-            row = {"corner": c.to_dict(), "stall_force_n": float(stall_c[k]), "inlet_flow_lpm": float(q_c[k] * 6e4)}
+            row = {"corner": c.to_dict(), "stall_force_n": float(stall_c[k]), "inlet_flow_lpm": float(q_c[k] * 6e4),
+                   "slew_speed_m_s": float(slew_c[k]), "slew_margin": self.slew_margin(k),
+                   "slew_force_margin_n": float(fslew_c[k]),
+                   "slew_speed_required_m_s": (1 + self.slew_margin(k)) * self.req.large_step_m /
+                   self.req.step_settling_max_s,
+                   "slew_time_s": (float(self.req.large_step_m / slew_c[k]) if slew_c[k] > 0 else math.inf)}
             for rg in self.eq_regimes:
                 if f"wc_{rg}" in lay:
                     row[f"gain_crossover_hz_{rg}"] = float(x[self.blocks[lay[f'wc_{rg}']]][0] * 100)

@@ -9,9 +9,10 @@ NLP and solves again, until it verifies, a round adds nothing new, or the rounds
 * a limit cycle after a small or large step (a describing-function effect the linearisations cannot see):
   the gain-margin requirement is raised by ``GM_STEP_DB`` at every corner (more gain margin leaves more room
   before the loop gain times the describing function of the friction/saturation reaches −1);
-* a 1.5 mm step that does not settle in time (its last 2 % is the hold of the caged springs and the seal,
-  removed by the integrator): when K_i is a design variable, the integral-time limit is halved (once: a step
-  that stays slow then is limited by the flow, which the linear NLP does not model);
+* a 1.5 mm step that does not settle in time at corner k: the NLP's large-step slew constraint there (rod
+  speed at full jet-pipe deflection ≥ (1 + m_k)·step/settling time) is tightened from the measured time,
+  1 + m_k ← (1 + m_k)·max(1.05, 1.05·t_measured/t_max) -- unless the NLP's slew continuation did not reach the
+  full requirement (then the step is reported as out of the NLP's reach, with the fraction it reached);
 * anything else (a margin the NLP imposed but the analysis code measures at another crossing, a large step
   that does not settle — a large-signal rate limit —, a force within tolerance) cannot be added: it is
   reported with the reason, and the optimum stays unverified.
@@ -26,14 +27,16 @@ from .verify import verify
 GM_STEP_DB = 1.0
 
 
-def _actions(problem, result, ver, extra, req):
-    """What to add to the NLP for the failures in ``ver``: (new extra_bandwidth, new req, actions, unfixable)."""
+def _actions(problem, result, ver, extra, req, slew=None):
+    """What to add to the NLP for the failures in ``ver``: (new extra_bandwidth, new req, actions, unfixable,
+    new slew margins)."""
     extra = {k: list(v) for k, v in extra.items()}
+    slew = dict(slew or {})
+    lam = result.aux.get("slew_fraction", 1.0)
     req2 = req
     actions, unfixable = [], []
     bw_target = result.aux.get("bandwidth_target_hz", req.bandwidth_hz)
     lc = False
-    slow = False
     for c in ver["corners"]:
         k = c["index"]
         for chk in c["checks"]:
@@ -55,8 +58,28 @@ def _actions(problem, result, ver, extra, req):
                 continue
             if nl["id"].endswith("_limit_cycle"):
                 lc = True
-            elif nl["id"] == "large_step_settling" and "K_i" in problem.names and not getattr(req, "_ti_halved", False):
-                slow = True
+            elif nl["id"] == "large_step_settling":
+                row = result.aux["corners"][k]
+                t_pred = row.get("slew_time_s")
+                t_max = req.step_settling_max_s
+                t_meas = nl["value"]
+                if lam is None or lam < 1.0:
+                    unfixable.append(
+                        f"large_step_settling@{k + 1} ({c['corner']['label']}): measured "
+                        f"{'no settling' if t_meas is None else format(t_meas * 1e3, '.0f') + ' ms'} vs required "
+                        f"{t_max * 1e3:.0f} ms; the NLP's slew constraint reached only "
+                        f"{0 if lam is None else lam:.2f} of the required rod speed at the key corners (the next "
+                        f"continuation step did not converge): slew at full jet-pipe deflection "
+                        f"{row.get('slew_speed_m_s', float('nan')) * 1e3:.2f} mm/s, i.e. "
+                        f"{(t_pred or float('nan')) * 1e3:.0f} ms for the step")
+                else:
+                    m_old = problem.slew_margin(k)
+                    fac = max(1.05, 1.05 * (t_meas / t_max if t_meas is not None else 2.0))
+                    slew[k] = (1 + m_old) * fac - 1
+                    actions.append(f"large step at corner {k + 1} ({c['corner']['label']}) took "
+                                   f"{'> run' if t_meas is None else format(t_meas * 1e3, '.0f') + ' ms'} "
+                                   f"(NLP slew estimate {(t_pred or float('nan')) * 1e3:.0f} ms): slew margin "
+                                   f"{m_old:.3g} → {slew[k]:.3g}")
             elif nl["id"].endswith("_ran"):
                 unfixable.append(f"{nl['id']}@{k + 1}: the nonlinear run failed ({nl.get('note', '')})")
             else:
@@ -65,16 +88,12 @@ def _actions(problem, result, ver, extra, req):
     for chk in ver["checks"]:
         if chk.get("corner") is None and not chk["passed"]:
             unfixable.append(f"{chk['name']} = {chk['value']!r} ({chk['requirement']})")
-    if lc or slow:
+    if lc:
         req2 = copy.deepcopy(req)
     if lc:
         req2.gain_margin_db = req.gain_margin_db + GM_STEP_DB
         actions.append(f"limit cycle: gain margin raised to {req2.gain_margin_db:g} dB at every corner")
-    if slow:
-        req2.integral_time_max_s = req.integral_time_max_s / 2
-        req2._ti_halved = True      # once: a step that stays slow is rate-limited, not integral-limited
-        actions.append(f"large step too slow: integral time limited to {req2.integral_time_max_s:g} s")
-    return extra, req2, actions, unfixable
+    return extra, req2, actions, unfixable, slew
 
 
 def size_and_verify(req, objective="mass", springs="caged", params=None, refine=0, run_nonlinear=True,
@@ -88,7 +107,7 @@ def size_and_verify(req, objective="mass", springs="caged", params=None, refine=
         ``rounds`` (one record per refinement round: round, action, unfixable) and ``why_not`` (the reasons
         the optimum is still not verified, empty if it is).
     """
-    extra = {}
+    extra, slew = {}, {}
     cur_req = req
     rounds = []
     problem = SizingProblem(cur_req, params=params, objective=objective, springs=springs)
@@ -97,16 +116,17 @@ def size_and_verify(req, objective="mass", springs="caged", params=None, refine=
     for rnd in range(1, int(refine) + 1):
         if ver is None or ver["verified"]:
             break
-        extra, new_req, actions, unfixable = _actions(problem, result, ver, extra, cur_req)
+        extra, new_req, actions, unfixable, slew = _actions(problem, result, ver, extra, cur_req, slew)
         if not actions:
             rounds.append({"round": rnd, "action": "nothing to add", "unfixable": unfixable})
             break
         rounds.append({"round": rnd, "action": "; ".join(actions), "unfixable": unfixable})
         cur_req = new_req
-        problem = SizingProblem(cur_req, params=params, objective=objective, springs=springs, extra_bandwidth=extra)
+        problem = SizingProblem(cur_req, params=params, objective=objective, springs=springs, extra_bandwidth=extra,
+                                slew_margins=slew)
         result = problem.solve()
         ver = verify(problem, result, run_nonlinear=run_nonlinear, progress=progress) if result.success else None
     why = []
     if ver is not None and not ver["verified"]:
-        why = _actions(problem, result, ver, extra, cur_req)[3] or [f["name"] for f in ver["failing"]]
+        why = _actions(problem, result, ver, extra, cur_req, slew)[3] or [f["name"] for f in ver["failing"]]
     return {"problem": problem, "result": result, "verification": ver, "rounds": rounds, "why_not": why}

@@ -70,6 +70,8 @@ class Requirements:
     include_load: bool = True
     step_settling_max_s: float = 0.2     # the 1.5 mm step settles (2 % band) within this at every corner
     integral_time_max_s: float = 0.2    # T_i = K_p/K_i ≤ this when K_p or K_i is a design variable
+    large_step_m: float = 1.5e-3         # the large step of the verification (§3.1.4) and of the slew constraint
+    slew_margin: float = 0.1             # rod slew speed at full jet-pipe deflection ≥ (1 + margin)·step/settling
     authority_margin: float = 0.5        # stall force ≥ (1 + margin)·(spring force at the stroke end + seal friction)
     limit_cycle_max_m: float = 2e-6      # sustained oscillation after a step: half peak-to-peak of the fundamental
     corners: list = field(default_factory=list)   # list of Corner; empty: the operating point alone
@@ -98,6 +100,8 @@ class Requirements:
         pos("temperature", self.temperature, 200.0, 450.0)
         pos("integral_time_max_s", self.integral_time_max_s, 0.0, 1e5)
         pos("step_settling_max_s", self.step_settling_max_s, 0.0, 0.5)
+        pos("large_step_m", self.large_step_m, 0.0, 0.02)
+        pos("slew_margin", self.slew_margin, -0.9, 10.0, strict=False)
         pos("authority_margin", self.authority_margin, -1.0, 10.0, strict=False)
         pos("limit_cycle_max_m", self.limit_cycle_max_m, 0.0, 1e-3)
         for key, regs in (("bandwidth", self.regimes_bandwidth), ("margins", self.regimes_margins)):

@@ -202,6 +202,17 @@ def run(args) -> int:
         print("active constraints:")
         for c in summary["active_constraints"]:
             print(f"  {c['name']:<30} multiplier {c['multiplier']:.4g}")
+        lam = res.aux.get("slew_fraction")
+        print(f"large-step slew (NLP: rod speed at full jet-pipe deflection at {req.large_step_m * 1e3:g} mm ≥ "
+              f"(1 + {req.slew_margin:g})·{req.large_step_m * 1e3:g} mm/{req.step_settling_max_s:g} s"
+              + ("" if lam == 1.0 else f"; imposed at only {0 if lam is None else lam:.2f} of it: the continuation "
+                                       f"did not converge further") + "):")
+        for k, row in enumerate(res.aux["corners"]):
+            meas = next((nl["value"] for nl in ver["corners"][k]["nonlinear"] if nl["id"] == "large_step_settling"),
+                        None) if ver["corners"][k]["nonlinear"] else None
+            print(f"  {str(k + 1) + ': ' + problem.corners[k].label:<28} slew {row['slew_speed_m_s'] * 1e3:7.2f} mm/s "
+                  f"→ {row['slew_time_s'] * 1e3:6.0f} ms   measured settling "
+                  f"{'—' if meas is None else format(meas * 1e3, '.0f') + ' ms'}")
         for r in sv["rounds"]:
             print(f"refine round {r['round']}: {r['action']}")
         if not ver["verified"]:
