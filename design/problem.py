@@ -851,14 +851,15 @@ class SizingProblem:
         plan = []
         if self.corners != [nominal]:
             plan.append(([nominal], 1.0, False))
-        if len(self.corners) > 3:
-            key = [self.corners[k] for k in self.key_corners()]
+        lam_reached = 1.0
+        if self.corners != [nominal]:
+            key = [self.corners[k] for k in self.key_corners()] if len(self.corners) > 3 else list(self.corners)
             plan.append((key, None, False))
             plan += [(key, lam, True) for lam in SLEW_CONTINUATION]
+            lam_reached = None
         stages, d = [], None
         nd = len(self.names)
         fbw = None
-        lam_reached = 1.0 if len(self.corners) <= 3 else None
 
         def sub_problem(cs, lam):
             r1 = copy.copy(self.req)

@@ -11,6 +11,7 @@ from design import SizingProblem, load_requirements, verify
 from design.requirements import Corner
 from design.verify import limit_cycle
 from ehsa.cli import main
+from ehsa_sym.parameters import REGISTRY as REG
 
 COLD = Corner(temperature=233.15, supply_pressure=17e6, return_pressure=0.7e6)
 HOT = Corner(temperature=408.15, supply_pressure=20e6, return_pressure=0.3e6)
@@ -209,3 +210,73 @@ def test_default_envelope_sizing_and_nonlinear_verification():
     assert ver["nonlinear_completed"]
     assert len(ver["corners"]) == 16
     assert all(not c["limit_cycle"] for c in ver["corners"] if c["corner"]["temperature_c"] > 0)
+
+
+# ---- the large-step slew constraint (issue 11, gap 1) ------------------------------------------------
+
+# the optimum of the envelope sizing before the slew constraint (fixed example; its 1.5 mm step at
+# −40 °C 17/0.7 MPa measured 381 ms by the nonlinear verification)
+PREVIOUS_OPTIMUM = {"D_piston": 0.0129003, "d_rod": 0.00371536, "L_la": 0.0446448, "K_spring": 299.791,
+                    "F_spring0": 45.9864, "d_jet": 0.00018189, "K_p": 541.585, "K_i": 6071.08}
+
+
+def _one_corner_problem(corner, slew_margin=None):
+    r = load_requirements()
+    r.corners = [corner]
+    if slew_margin is not None:
+        r.slew_margin = slew_margin
+    return SizingProblem(r)
+
+
+def test_slew_force_margin_vanishes_at_the_solved_slew_speed():
+    """Two formulations of the full-deflection slew: the NLP's force margin at a required speed (rest model,
+    forces summed explicitly) and the slew speed solved by Newton (sliding model + running friction as an
+    external force). Required speed = solved speed ⇒ force margin 0; a 2× error in the friction, spring or
+    area terms of either breaks it."""
+    prob = _one_corner_problem(COLD)
+    x0 = prob.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob.names]))
+    v = float(prob.slew_speeds(x0)[0])
+    assert 3e-3 < v < 5e-3            # ≈ 3.8 mm/s: the cold corner's rate limit
+    req = prob.req
+    m = v * req.step_settling_max_s / req.large_step_m - 1
+    prob2 = _one_corner_problem(COLD, slew_margin=m)
+    x2 = prob2.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob2.names]))
+    f_slew = float(prob2.corner_fn(x2)[2])
+    assert abs(f_slew) < 0.05         # N, against ≈ 150 N of pressure force
+    # and at 10 % more speed the margin is negative (the available force falls with the speed)
+    prob3 = _one_corner_problem(COLD, slew_margin=(1 + m) * 1.1 - 1)
+    x3 = prob3.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob3.names]))
+    assert float(prob3.corner_fn(x3)[2]) < -1.0
+
+
+def test_slew_time_predicts_the_cold_large_step():
+    """The step/slew-speed estimate the NLP constrains is the measured 1.5 mm step time at the cold corner
+    (the step is the slew: the jet pipe sits on its stop almost the whole way)."""
+    from analysis import Step, simulate
+    from analysis.metrics import step_metrics
+    prob = _one_corner_problem(COLD)
+    x0 = prob.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob.names]))
+    t_pred = prob.req.large_step_m / float(prob.slew_speeds(x0)[0])
+    ps = prob.corner_params(x0[prob.blocks["d"]], 0)
+    r = simulate(Step(1.5e-3), t_end=0.6, conditions=prob.corner_conditions[0], params=ps, dt_out=1e-4,
+                 model_options=prob.model_options("rest"))
+    ts = step_metrics(r.t, r["x"], 1.5e-3)["settling_time"]
+    assert ts == pytest.approx(t_pred, rel=0.1), (ts, t_pred)
+
+
+def test_refine_tightens_the_slew_at_a_slow_corner_or_says_why_not():
+    from types import SimpleNamespace
+    from design.refine import _actions
+    req = load_requirements()
+    prob = SimpleNamespace(objective="mass", names=["D_piston"], slew_margin=lambda k: 0.1)
+    ver = {"corners": [{"index": 0, "corner": {"label": "cold"}, "checks": [],
+                        "nonlinear": [dict(id="large_step_settling", passed=False, value=0.3, requirement="")]}],
+           "checks": []}
+    res = SimpleNamespace(aux={"corners": [{"slew_time_s": 0.18, "slew_speed_m_s": 8.3e-3}], "slew_fraction": 1.0,
+                               "bandwidth_target_hz": 30.0})
+    _, _, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
+    assert slew[0] == pytest.approx(1.1 * 1.05 * 0.3 / 0.2 - 1) and actions and not unfixable
+    res.aux["slew_fraction"] = 0.75
+    _, _, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
+    assert not slew and not actions
+    assert "0.75" in unfixable[0] and "300 ms" in unfixable[0] and "200 ms" in unfixable[0]
