@@ -44,8 +44,11 @@ def time_sizing(req) -> dict:
             "stages": [{"corners": s.get("corners", len(pb.corners)) if isinstance(s.get("corners"), list) else
                         s.get("n_corners"), "n_corners": s.get("n_corners"), "status": s.get("status"),
                         "iterations": s["iterations"], "ipopt_wall_s": s["solve_wall_s"],
-                        "ipopt_cpu_s": s["solve_cpu_s"], "model_evaluations": s["model_evaluations"]}
+                        "ipopt_cpu_s": s["solve_cpu_s"], "model_evaluations": s["model_evaluations"],
+                        "slew_fraction": s.get("slew_fraction", 1.0)}
                        for s in stages],
+            "slew_fraction": res.aux.get("slew_fraction", 1.0),
+            "load_average": list(__import__("os").getloadavg()),
             "moving_mass_g": res.aux["moving_mass_kg"] * 1e3, "design": res.design}
 
 
@@ -69,17 +72,27 @@ def markdown(runs: dict, facts: dict) -> str:
                 f"{r['ipopt_wall_s']:.2f} / {r['ipopt_cpu_s']:.2f} | {r['total_wall_s']:.2f} / {r['total_cpu_s']:.2f} | "
                 f"{'yes' if r['total_wall_s'] < 60 else 'NO'} |")
     lines += ["", "Stages (the nominal point, then the key corners, then the whole envelope, each warm-started from the previous stage's design):", "",
-              "| case | stage | corners | status | iterations | J_g evaluations | Ipopt [s] wall / CPU |",
-              "|---|---|---|---|---:|---:|---|"]
+              "The slew column is the fraction λ of the large-step slew requirement imposed in the stage (— = off; "
+              "the key-corner continuation stops at the first step that does not converge and the whole envelope is "
+              "solved at the last λ that did).", "",
+              "| case | stage | corners | slew λ | status | iterations | J_g evaluations | Ipopt [s] wall / CPU |",
+              "|---|---|---|---|---|---:|---:|---|"]
     for name, rs in runs.items():
         r = rs[0]
         for j, s in enumerate(r["stages"]):
             cs = s["corners"] if isinstance(s["corners"], list) else None
             label = ", ".join(cs) if cs and len(cs) <= 4 else f"all {s['n_corners']}"
-            lines.append(f"| {name} | {j + 1} | {label} | {s['status']} | "
+            lam = s.get("slew_fraction", 1.0)
+            lines.append(f"| {name} | {j + 1} | {label} | {'—' if lam is None else format(lam, '.3g')} | {s['status']} | "
                          f"{s['iterations']} | {s['model_evaluations'].get('nlp_jac_g', 0)} | "
                          f"{s['ipopt_wall_s']:.2f} / {s['ipopt_cpu_s']:.2f} |")
     r = next(iter(runs.values()))[0]
+    la = r.get("load_average")
+    if la:
+        lines += ["", f"Load average at the end of the first run: {la[0]:.2f} / {la[1]:.2f} / {la[2]:.2f} (1 / 5 / 15 min)."]
+    lam = r.get("slew_fraction", 1.0)
+    lines += ["", f"Large-step slew requirement imposed on the whole envelope: λ = "
+              f"{'— (off)' if lam is None else format(lam, '.3g')} of the required rod speed."]
     lines += ["", f"Optimum (default corners): moving mass {r['moving_mass_g']:.3f} g; "
               + ", ".join(f"{k} = {v:.4g}" for k, v in r["design"].items()) + " (SI)."]
     return "\n".join(lines) + "\n"

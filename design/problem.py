@@ -941,7 +941,9 @@ class SizingProblem:
         gval = np.array(sol["g"]).ravel() / self.g_scale
         lam = np.array(sol["lam_g"]).ravel() * self.g_scale
         nd = len(self.names)
-        design = {n: float(v * s) for n, v, s in zip(self.names, x[:nd], self.nominal)}
+        # Ipopt may leave a variable ~1e-8 outside its bound: the design is reported inside the registry range
+        design = {n: float(min(max(v * s, REGISTRY[n].bounds[0]), REGISTRY[n].bounds[1]))
+                  for n, v, s in zip(self.names, x[:nd], self.nominal)}
         cons = []
         seen = {}
         for k, name in enumerate(self.gname):
