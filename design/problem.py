@@ -861,16 +861,16 @@ class SizingProblem:
         nd = len(self.names)
         fbw = None
 
-        def sub_problem(cs, lam):
+        def sub_problem(cs, lam, final=False):
             r1 = copy.copy(self.req)
             r1.corners = list(cs)
             extra = {i: self.extra_bandwidth[self.corners.index(c)] for i, c in enumerate(cs)
                      if c in self.corners and self.corners.index(c) in self.extra_bandwidth}
             # the stages find a feasible design at the fixed target (for the bandwidth objective: the mass
             # optimum at req.bandwidth_hz, whose f_bw starts the last stage); the last stage has the objective
-            return SizingProblem(r1, params=self.params0, objective="mass" if self.objective == "bandwidth" else
-                                 self.objective, springs=self.springs,
-                                 extra_bandwidth={} if self.objective == "bandwidth" else extra,
+            bw_stage = self.objective == "bandwidth" and not final
+            return SizingProblem(r1, params=self.params0, objective="mass" if bw_stage else self.objective,
+                                 springs=self.springs, extra_bandwidth={} if bw_stage else extra,
                                  pole_constraint=self.pole_constraint,
                                  slew_margins={i: (self.slew_margin(self.corners.index(c)) if lam in (None, 1.0)
                                                    else lam * (1 + self.slew_margin(self.corners.index(c))) - 1)
@@ -901,7 +901,7 @@ class SizingProblem:
         lam_final = 1.0 if lam_reached is None else abs(lam_reached) if lam_reached < 0 else lam_reached
         if lam_reached is not None and lam_reached < 0 and lam_final < 1e-9:
             lam_final = None            # not even the first step: the last stage without the slew constraint
-        fin = self if lam_final == 1.0 else sub_problem(self.corners, lam_final)
+        fin = self if lam_final == 1.0 else sub_problem(self.corners, lam_final, final=True)
         xl = None if d is None else fin.initial_guess(d)
         if xl is not None and fbw is not None:
             xl[fin.blocks["fbw"]] = fbw
