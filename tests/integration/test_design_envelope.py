@@ -280,3 +280,18 @@ def test_refine_tightens_the_slew_at_a_slow_corner_or_says_why_not():
     _, _, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
     assert not slew and not actions
     assert "0.75" in unfixable[0] and "300 ms" in unfixable[0] and "200 ms" in unfixable[0]
+
+
+@pytest.mark.slow
+def test_bandwidth_objective_over_the_default_envelope_converges_and_verifies():
+    """Gap 2 of issue 11: `--objective bandwidth` over the 16 default corners ran out of iterations; it now
+    converges, and the analysis code confirms the claimed worst-corner bandwidth at every corner."""
+    req = load_requirements()
+    prob = SizingProblem(req, objective="bandwidth")
+    res = prob.solve()
+    assert res.success, res.status
+    f_bw = res.aux["bandwidth_target_hz"]
+    assert f_bw > req.bandwidth_hz          # more than the mass optimum's fixed 30 Hz target
+    ver = verify(prob, res, run_nonlinear=False)
+    bws = [c["regimes"]["sliding"]["bandwidth_hz"] for c in ver["corners"]]
+    assert min(bws) >= f_bw * 0.99, (min(bws), f_bw)
