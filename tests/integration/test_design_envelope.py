@@ -9,6 +9,7 @@ import pytest
 
 from design import SizingProblem, load_requirements, verify
 from design.requirements import Corner
+from design.problem import SLEW_CONTINUATION
 from design.verify import limit_cycle
 from ehsa.cli import main
 from ehsa_sym.parameters import REGISTRY as REG
@@ -204,7 +205,11 @@ def test_default_envelope_sizing_and_nonlinear_verification():
     prob = SizingProblem(req)
     res = prob.solve()
     assert res.success, res.status
-    assert len(res.stats["stages"]) == 3
+    st = res.stats["stages"]
+    # nominal point, key corners without the slew constraint, its continuation, the whole envelope
+    assert len(st[0]["corners"]) == 1 and len(st[1]["corners"]) == 3 and st[1]["slew_fraction"] is None
+    assert len(st[-1]["corners"]) == 16 and st[-1]["slew_fraction"] == res.aux["slew_fraction"]
+    assert [s["slew_fraction"] for s in st[2:-1]] == list(SLEW_CONTINUATION[:len(st) - 3])
     ver = verify(prob, res, run_nonlinear=True)
     assert all(c["passed"] for c in ver["checks"]), [c for c in ver["checks"] if not c["passed"]]
     assert ver["nonlinear_completed"]
