@@ -82,7 +82,7 @@ def limit_cycle(t, x, settled_from=SETTLED_FROM, f_min=LC_F_MIN, t_settle=None):
     return float(amp[k]), float(f[k])
 
 
-def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m, settling_max_s=0.2):
+def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m, settling_max_s=0.2, large_step=LARGE_STEP):
     """Step (large and small), trapezoid and sine on the nonlinear model at one corner: a list of checks."""
     from analysis import Sine, Step, simulate
     from analysis.metrics import peak_amplitude, ramp_lag, step_metrics
@@ -96,7 +96,7 @@ def nonlinear_corner(params, conditions, model_options, limit_cycle_max_m, settl
         except Exception as exc:        # reported, not hidden
             return None, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
 
-    for name, amp in (("large_step", LARGE_STEP), ("small_step", SMALL_STEP)):
+    for name, amp in (("large_step", large_step), ("small_step", SMALL_STEP)):
         r, err = run(Step(amp), STEP_T_END, 2e-5, f"{name} {amp * 1e3:g} mm")
         if r is None:
             out.append(dict(id=f"{name}_ran", passed=False, value=None, unit="-", requirement="runs", note=err))
@@ -188,7 +188,8 @@ def verify_corner(problem, params, k, run_nonlinear=True, bandwidth_target=None)
                       for n, v, r, ok in checks]}
     out["linear_ok"] = all(c["passed"] for c in out["checks"])
     if run_nonlinear:
-        nl = nonlinear_corner(ps, cond, problem.model_options("rest"), req.limit_cycle_max_m, req.step_settling_max_s)
+        nl = nonlinear_corner(ps, cond, problem.model_options("rest"), req.limit_cycle_max_m, req.step_settling_max_s,
+                              large_step=req.large_step_m)
         out["nonlinear"] = nl
         out["nonlinear_ok"] = all(c["passed"] for c in nl)
         out["limit_cycle"] = any(c["id"].endswith("_limit_cycle") and not c["passed"] for c in nl)
