@@ -148,16 +148,20 @@ def _blocked_states(model, free_static, wb, w, x_jp_max):
 
 
 
-def _moving_states(model, free_static, wm, w, x_jp_max, x_pos, v):
-    """Scaled state vector of the rod moving at speed ``v`` through ``x_pos`` with the jet pipes at full
-    deflection (the load mass moving with it, no load force): the ``free_static`` states (chamber and nozzle
-    pressures) from ``wm``, everything else from the equilibrium ``w``."""
+def _moving_states(model, free, wf, w, x_jp_max, x_pos, v=None):
+    """Scaled state vector of the rod moving at speed ``v`` [m/s] through ``x_pos`` with the jet pipes at full
+    deflection ``x_jp_max`` (the loop saturated by a large error), the load mass moving with it (x_load = x,
+    v_load = v: no load force at constant speed): the ``free`` states from ``wf``, everything else from the
+    equilibrium ``w``.  ``v=None``: the rod speed is one of the free states (``wf[free.index("v")]``, the slew
+    state's unknown)."""
     names_x = model.state_names
     sc = model.state_scale
+    if v is None:
+        v = wf[free.index("v")] * sc[names_x.index("v")]
     xs = []
     for i, n in enumerate(names_x):
-        if n in free_static:
-            xs.append(wm[free_static.index(n)])
+        if n in free:
+            xs.append(wf[free.index(n)])
         elif n.startswith("x_jp"):
             xs.append(x_jp_max / sc[i])
         elif n.startswith("v_jp"):
@@ -202,24 +206,7 @@ def _slew_states(model, free, ws, w, x_jp_max, x_pos):
     pressures from ``ws``, everything else from the equilibrium ``w`` -- the nozzle pressures and supply flows
     too: the jet discharges into the casing, so its flow does not depend on the deflection or the chambers;
     the controller, LVDT and coil states do not act once the jet pipe is on its stop."""
-    names_x = model.state_names
-    sc = model.state_scale
-    iv = names_x.index("v")
-    xs = []
-    for i, n in enumerate(names_x):
-        if n in free:
-            xs.append(ws[free.index(n)])
-        elif n.startswith("x_jp"):
-            xs.append(x_jp_max / sc[i])
-        elif n.startswith("v_jp"):
-            xs.append(0)
-        elif n in ("x", "x_load"):
-            xs.append(x_pos / sc[i])
-        elif n == "v_load":
-            xs.append(ws[free.index("v")] * sc[iv] / sc[i])
-        else:
-            xs.append(w[i])
-    return ca.vertcat(*xs)
+    return _moving_states(model, free, ws, w, x_jp_max, x_pos)
 
 
 @functools.lru_cache(maxsize=32)
