@@ -51,13 +51,18 @@ def _write_temp(path, write):
             except (AttributeError, OSError):
                 pass
     except BaseException:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
+        _remove_temp(tmp)
         raise
     return tmp
+
+
+def _remove_temp(tmp) -> None:
+    """Remove a temporary file of an interrupted write (None or already gone: nothing to do)."""
+    if tmp is not None:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
 
 
 def _fsync_dir(directory):
@@ -154,11 +159,7 @@ def atomic_write_files(contents):
             done += 1
     except BaseException:
         for tmp in tmps[done:]:
-            if tmp is not None:
-                try:
-                    os.unlink(tmp)
-                except FileNotFoundError:
-                    pass
+            _remove_temp(tmp)
         raise
     for d in {path.parent for path, _ in items}:
         _fsync_dir(d)
