@@ -425,9 +425,12 @@ class ParameterSet(Mapping[str, float]):
                                  f"{v2:g}, outside the valid range {_fmt_range(REGISTRY[n])}; valid range "
                                  f"[{lo - v[n]:g}, {hi - v[n]:g}] {REGISTRY[n].unit}")
         if self.pipe("Cd_jet", 2) > self.pipe("Cv_jet", 2):
-            raise ValueError(f"parameter 'Cd_jet{PIPE_SUFFIX}' = {v['Cd_jet' + PIPE_SUFFIX]:g} makes jet pipe 2's "
+            # name both deviations: either one (or the common Cd_jet / Cv_jet) can be the one the user set
+            raise ValueError(f"parameters 'Cd_jet{PIPE_SUFFIX}' = {v['Cd_jet' + PIPE_SUFFIX]:g} and "
+                             f"'Cv_jet{PIPE_SUFFIX}' = {v['Cv_jet' + PIPE_SUFFIX]:g} make jet pipe 2's "
                              f"Cd_jet = {self.pipe('Cd_jet', 2):g} exceed its Cv_jet = {self.pipe('Cv_jet', 2):g} "
-                             f"(C_d = C_c·C_v with C_c ≤ 1)")
+                             f"(C_d = C_c·C_v with C_c ≤ 1); valid: Cv_jet{PIPE_SUFFIX} ≥ "
+                             f"{self.pipe('Cd_jet', 2) - v['Cv_jet']:g}")
 
     # Mapping protocol
     def __getitem__(self, k):

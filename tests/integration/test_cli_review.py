@@ -133,3 +133,15 @@ def test_a_dimensionless_range_is_printed_without_a_dash():
     with pytest.raises(ValueError) as exc:
         ParameterSet({"k_amp": -5})
     assert str(exc.value) == "parameter 'k_amp' = -5 is outside the valid range [0.1, 2]"
+
+
+def test_a_pipe_two_velocity_coefficient_below_its_discharge_coefficient_names_the_parameter_given():
+    # found by the property test: the message named only Cd_jet_dev2, which the user had not set
+    with pytest.raises(ValueError) as exc:
+        ParameterSet({"Cv_jet_dev2": -0.25})
+    msg = str(exc.value)
+    assert "'Cv_jet_dev2' = -0.25" in msg and "Cd_jet_dev2" in msg
+    lim = float(msg.rsplit("≥ ", 1)[1])
+    ParameterSet({"Cv_jet_dev2": lim + 1e-9})                   # the stated limit is the real one
+    with pytest.raises(ValueError):
+        ParameterSet({"Cv_jet_dev2": lim - 1e-3})
