@@ -297,16 +297,23 @@ def margin_envelope(corners=None, regimes=REGIMES, amplitudes_v=AMPLITUDES_V, pa
 TREND_TOL = 0.01     # a step against the stated direction smaller than 1 % is interpolation noise
 
 
-def bandwidth_trend(values, bandwidths_hz, direction) -> dict:
+def bandwidth_trend(values, bandwidths_hz, direction, where: str = "") -> dict:
     """Check that the bandwidth moves with a factor in ``direction`` (+1 rises with it, −1 falls).
 
     Criterion (the trends of §3.2.2): along the sorted factor every step changes the bandwidth in the
     stated direction or by less than TREND_TOL against it, and the overall change is at least TREND_TOL
-    in the stated direction.
+    in the stated direction.  ``where`` names the cases the trend is taken on (the other factors held at
+    their nominal values); it goes into the reason when there are too few of them to check it.
     """
     pairs = [(v, b) for v, b in zip(values, bandwidths_hz) if b is not None and math.isfinite(b)]
     if len(pairs) < 2:
-        return {"status": "not checked", "reason": "fewer than two cases with a bandwidth",
+        n_val = len(values)
+        found = f"{n_val} case{'s' if n_val != 1 else ''}"
+        if n_val != len(pairs):
+            found += f", {len(pairs)} with a bandwidth"
+        reason = (f"the trend is taken {where}: the corners analysed give {found} there, at least two with a "
+                  f"bandwidth are needed" if where else "fewer than two cases with a bandwidth")
+        return {"status": "not checked", "reason": reason,
                 "values": list(values), "bandwidth_hz": list(bandwidths_hz)}
     pairs.sort()
     v, b = zip(*pairs)
@@ -325,16 +332,20 @@ def envelope_trends(rep: dict) -> dict:
             and r["fluid"] == NOMINAL["fluid"] and r["return_mpa"] == NOMINAL["return_mpa"]]
     out = {}
     t_rows = sorted([r for r in rows if r["supply_mpa"] == NOMINAL["supply_mpa"]], key=lambda r: r["temperature_c"])
+    nom_fr = f"{NOMINAL['fluid']}, return {NOMINAL['return_mpa']:g} MPa"
     out["temperature (rest)"] = bandwidth_trend([r["temperature_c"] for r in t_rows],
-                                                [r["bandwidth_hz"] for r in t_rows], +1)
+                                                [r["bandwidth_hz"] for r in t_rows], +1,
+                                                f"at {NOMINAL['supply_mpa']:g} MPa supply ({nom_fr})")
     p_rows = sorted([r for r in rows if r["temperature_c"] == NOMINAL["temperature_c"]], key=lambda r: r["supply_mpa"])
     out["supply pressure (rest)"] = bandwidth_trend([r["supply_mpa"] for r in p_rows],
-                                                    [r["bandwidth_hz"] for r in p_rows], +1)
+                                                    [r["bandwidth_hz"] for r in p_rows], +1,
+                                                    f"at {NOMINAL['temperature_c']:g} °C ({nom_fr})")
     d_rows = [r for r in rep["rows"] if "error" not in r and r["regime"] == "describing"
               and all(r[k] == v for k, v in NOMINAL.items())]
     if d_rows:   # thesis §3.2.2: "as the amplitude of the SET signal decreases, the bandwidth increases"
         out["set amplitude (describing)"] = bandwidth_trend([r["amplitude_v"] for r in d_rows],
-                                                            [r["bandwidth_hz"] for r in d_rows], -1)
+                                                            [r["bandwidth_hz"] for r in d_rows], -1,
+                                                            "at the nominal corner")
     return out
 
 

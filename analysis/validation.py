@@ -199,8 +199,8 @@ def jet_pipe(out=None, params=None) -> ScenarioResult:
     # 1 V step
     r1 = _current_run(1 * V_PER_MA, 3e-3, params, name="jet pipe 1 V step")
     x1 = float(r1["x_jp"][-1])
-    checks.append(Check("xjp_step_1V", "jet-pipe displacement, 1 V step, steady state (Fig. 49)", 1.04e-5, x1, "m",
-                        "±2 %", _rel(x1, 1.04e-5, 0.02)))
+    checks.append(Check("xjp_step_1V", "jet-pipe displacement, 1 V step, steady state (Fig. 49)", 0.0104, x1 * 1e3,
+                        "mm", "±2 %", _rel(x1, 1.04e-5, 0.02)))
     # voltage table of §3.2.1
     table = {2: 0.02, 4: 0.041, 6: 0.062, 8: 0.083}
     xs = {}

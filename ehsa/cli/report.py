@@ -224,11 +224,12 @@ def run(args) -> int:
         print(json.dumps(_json_clean(me.json_safe(rep))))
         return 0
     t = rep["targets"]
-    print(f"{rep['n_corners']} corners × regimes {', '.join(rep['regimes'])}: {rep['n_evaluations']} evaluations "
+    print(f"{rep['n_corners']} corner{'s' if rep['n_corners'] != 1 else ''} × regimes {', '.join(rep['regimes'])}: {rep['n_evaluations']} evaluations "
           f"({rep['n_failed']} failed) in {rep['elapsed_s']:.0f} s")
     for key, unit, short in (("phase_margin_deg", "°", "PM"), ("gain_margin_db", "dB", "GM")):
         d = t[key]
-        print(f"  worst {short} {_fmt(d['worst'])} {unit} (target > {d['target']:g} {unit}) at "
+        sep = "" if unit == "°" else " "
+        print(f"  worst {short} {_fmt(d['worst'])}{sep}{unit} (target > {d['target']:g}{sep}{unit}) at "
               f"{(d['where'] or {}).get('label', '—')}: {_pf(d['pass'])}")
     for key in ("bandwidth_hz", "resonance_peak_db"):
         d = rep["worst"][key]
@@ -248,6 +249,6 @@ def run(args) -> int:
                   + (f"  ({s['n_failed']} points failed)" if s["n_failed"] else ""))
     print("trends:")
     for k, tr in rep["trends"].items():
-        print(f"  {k:<30} {tr['status']}")
+        print(f"  {k:<30} {tr['status']}" + (f" ({tr['reason']})" if tr.get("reason") else ""))
     print(f"wrote {', '.join(rep['files'])}", file=sys.stderr)
     return 0

@@ -69,7 +69,7 @@ def run(args) -> int:
     else:
         for c in checks:
             print(f"{c.status.upper() if c.status != 'contradiction' else 'CONTRA':<7}{c.id:<22} thesis "
-                  f"{c.thesis!s:<16} model {c.model if not isinstance(c.model, float) else f'{c.model:.4g}'} {c.unit}"
+                  f"{'—' if c.thesis is None else str(c.thesis):<16} model {c.model if not isinstance(c.model, float) else f'{c.model:.4g}'} {c.unit}"
                   + (f"  [{c.contradiction}]" if c.contradiction is not None else ""))
     n_fail = sum(c.status == "fail" for c in checks)
     if args.strict:

@@ -145,3 +145,29 @@ def test_a_pipe_two_velocity_coefficient_below_its_discharge_coefficient_names_t
     ParameterSet({"Cv_jet_dev2": lim + 1e-9})                   # the stated limit is the real one
     with pytest.raises(ValueError):
         ParameterSet({"Cv_jet_dev2": lim - 1e-3})
+
+
+def test_supply_pressure_trend_reason_names_where_it_is_taken():
+    # the quick corner set: 17 and 20 MPa only at −40 / 135 °C, at 20 °C the nominal 17 MPa alone
+    from analysis import margin_envelope as me
+    rows = []
+    for t_c, p_s, bw in ((-40.0, 17.0, 5.0), (-40.0, 20.0, 6.0), (20.0, 17.0, 30.0), (135.0, 17.0, 40.0),
+                         (135.0, 20.0, 44.0)):
+        rows.append({"regime": "rest", "fluid": me.NOMINAL["fluid"], "return_mpa": me.NOMINAL["return_mpa"],
+                     "temperature_c": t_c, "supply_mpa": p_s, "bandwidth_hz": bw})
+    tr = me.envelope_trends({"rows": rows})
+    assert tr["temperature (rest)"]["status"] == "confirmed"
+    sp = tr["supply pressure (rest)"]
+    assert sp["status"] == "not checked"
+    assert "at 20 °C" in sp["reason"] and "1 case " in sp["reason"], sp["reason"]
+    # with a second supply pressure at 20 °C it is checked
+    rows.append(dict(rows[2], supply_mpa=20.0, bandwidth_hz=33.0))
+    assert me.envelope_trends({"rows": rows})["supply pressure (rest)"]["status"] == "confirmed"
+
+
+def test_validate_prints_a_dash_for_reported_figures_and_mm_for_the_jet_pipe(tmp_path, capsys):
+    rc, out, _ = _run(["validate", "--only", "jet_pipe", "--out", str(tmp_path)], capsys)
+    assert rc in (0, 1)
+    assert "None" not in out
+    row = [ln for ln in out.splitlines() if "xjp_step_1V" in ln][0]
+    assert row.rstrip().endswith(" mm") and "0.0104" in row, row
