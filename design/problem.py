@@ -517,6 +517,9 @@ class SizingProblem:
                         res = ca.mtimes(A_c, vec) - lam * vec
                         lay[f"pole_{rg}"] = (f"lam_{rg}_{k}", f"vec_{rg}_{k}", len(g))
                         add(res, 0.0, 0.0, f"integrator_eigenpair:{rg}", k)
+            # ---- describing-function margins (design/describing.py: frozen quasi-linear gains) ----------
+            from .describing import add_margin_constraints
+            add_margin_constraints(self, k, corner, add, var, lay, w_r, p)
             self.layout["corners"].append(lay)
         P = P0
         # ---- corner-independent: forces at rest, geometry, gains -------------------------------------
@@ -694,7 +697,8 @@ class SizingProblem:
             x0[self.blocks[f"wm_{k}"]] = self._blocked_state(w_rest, ps, mc_r, moving=(self.req.large_step_m, v_req),
                                                             start=x0[self.blocks[f"wb_{k}"]])
         x0[self.blocks["fbw"]] = self.req.bandwidth_hz / 100.0
-        return x0
+        from .describing import initial_crossovers
+        return initial_crossovers(self, x0)
 
     def _equilibrium(self, mc, ps, start=None, alt=None):
         """The centred equilibrium by :func:`analysis.simulation.equilibrium`; where that rejects every candidate

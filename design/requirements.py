@@ -5,7 +5,9 @@ Besides the single ``[operating_point]`` of the first sizing tool, a requirement
 a temperature and a supply and return pressure: the requirements table of chapter 2 spans −40…135 °C,
 17–20 MPa supply, 0.3–0.7 MPa return and three fluids) and a ``[regimes]`` section (which small-signal
 linearisations carry the bandwidth and the margin/pole constraints: ``rest`` — the seal stuck in its
-pre-sliding stiffness — and ``sliding`` — the seal acting only through its viscous slope while the rod moves).
+pre-sliding stiffness — and ``sliding`` — the seal acting only through its viscous slope while the rod moves;
+the margins may also be imposed in ``describing``, the describing-function regime at each set amplitude of
+``describing_amplitudes_v``, see :mod:`design.describing`).
 """
 from __future__ import annotations
 
@@ -19,6 +21,12 @@ from ehsa_sym.parameters import REGISTRY
 DEFAULT_FILE = Path(__file__).with_name("requirements_default.toml")
 OPTIONAL_VARIABLES = ("K_p", "K_i", "d_jet")
 REGIMES = ("rest", "sliding")
+#: regimes that may carry the margins: the small-signal ones and the describing-function regime (design.describing)
+MARGIN_REGIMES = REGIMES + ("describing",)
+#: set amplitudes [V] of the describing regime when the file names none
+DESCRIBING_AMPLITUDES_V = (0.05, 0.5)
+#: valid range of a describing amplitude [V]: (0, v_max] of the registry's PI output limit
+DESCRIBING_AMPLITUDE_RANGE = (0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -77,6 +85,10 @@ class Requirements:
     corners: list = field(default_factory=list)   # list of Corner; empty: the operating point alone
     regimes_bandwidth: list = field(default_factory=lambda: ["sliding"])
     regimes_margins: list = field(default_factory=lambda: ["rest", "sliding"])
+    describing_amplitudes_v: list = field(default_factory=lambda: list(DESCRIBING_AMPLITUDES_V))
+    # the quasi-linear gains frozen for one NLP of the describing-regime fixed point (design.describing):
+    # Corner → amplitude → table; set by design.describing.solve_describing, never read from a file
+    describing_gains: dict = field(default_factory=dict, repr=False, compare=False)
     variables: list = field(default_factory=lambda: ["D_piston", "d_rod", "L_la", "K_spring", "F_spring0"])
     bounds: dict = field(default_factory=dict)   # name → (lo, hi) overrides, inside the registry bounds
 
@@ -104,14 +116,20 @@ class Requirements:
         pos("slew_margin", self.slew_margin, -0.9, 10.0, strict=False)
         pos("authority_margin", self.authority_margin, -1.0, 10.0, strict=False)
         pos("limit_cycle_max_m", self.limit_cycle_max_m, 0.0, 1e-3)
-        for key, regs in (("bandwidth", self.regimes_bandwidth), ("margins", self.regimes_margins)):
+        for key, regs, valid in (("bandwidth", self.regimes_bandwidth, REGIMES),
+                                 ("margins", self.regimes_margins, MARGIN_REGIMES)):
             if not regs:
-                raise ValueError(f"regimes.{key} is empty: give at least one of {', '.join(REGIMES)}")
+                raise ValueError(f"regimes.{key} is empty: give at least one of {', '.join(valid)}")
             for rg in regs:
-                if rg not in REGIMES:
-                    hint = (" (the describing-function regime depends on the signal amplitude: it is checked by the "
-                            "nonlinear verification, not imposed in the NLP)" if rg == "describing" else "")
-                    raise ValueError(f"regimes.{key}: regime {rg!r} is unknown; valid: {', '.join(REGIMES)}{hint}")
+                if rg not in valid:
+                    hint = (" (the describing-function regime carries the margins only: regimes.margins)"
+                            if rg == "describing" else "")
+                    raise ValueError(f"regimes.{key}: regime {rg!r} is unknown; valid: {', '.join(valid)}{hint}")
+        if not any(r in REGIMES for r in self.regimes_margins):
+            # the integrator-pole constraint and the crossover starting values come with a small-signal regime
+            raise ValueError(f"regimes.margins = {list(self.regimes_margins)!r} needs at least one of "
+                             f"{', '.join(REGIMES)} besides 'describing'")
+        check_describing_amplitudes(self.describing_amplitudes_v)
         from ehsa_sym import fluid as fluid_mod
         for k, c in enumerate(self.corners):
             try:
@@ -159,6 +177,22 @@ class Requirements:
     def regimes(self) -> list:
         """Every regime that carries a constraint, in the order of :data:`REGIMES`."""
         return [r for r in REGIMES if r in self.regimes_bandwidth or r in self.regimes_margins]
+
+
+def check_describing_amplitudes(amps, key="regimes.describing_amplitudes_v"):
+    """A ValueError naming ``key``, the value and the valid range unless ``amps`` is a non-empty list of distinct
+    set amplitudes [V] in (0, 10] (the PI output limit v_max of the registry)."""
+    lo, hi = DESCRIBING_AMPLITUDE_RANGE
+    rng = f"a non-empty list of distinct set amplitudes in ({lo:g}, {hi:g}] V"
+    if isinstance(amps, (str, bytes)) or not isinstance(amps, (list, tuple)) or not amps:
+        raise ValueError(f"requirement '{key}' = {amps!r} is invalid; valid: {rng}")
+    for a in amps:
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not (math.isfinite(a) and lo < a <= hi):
+            raise ValueError(f"requirement '{key}' = {list(amps)!r}: {a!r} is outside the valid range "
+                             f"({lo:g}, {hi:g}] V")
+    if len(set(float(a) for a in amps)) != len(amps):
+        raise ValueError(f"requirement '{key}' = {list(amps)!r} repeats an amplitude; valid: {rng}")
+    return [float(a) for a in amps]
 
 
 ENVELOPE_KEYS = ("fluid", "temperature_c", "supply_pressure_mpa", "return_pressure_mpa")
@@ -257,10 +291,10 @@ def load_requirements(path=None) -> Requirements:
     op_corner = Corner(r.fluid, r.temperature, r.supply_pressure, r.return_pressure)
     r.corners = _corners(data.get("envelope", {}), path, num, op_corner)
     reg = data.get("regimes", {})
-    bad = set(reg) - {"bandwidth", "margins"}
+    bad = set(reg) - {"bandwidth", "margins", "describing_amplitudes_v"}
     if bad:
         raise ValueError(f"requirements file '{path}': unknown key(s) in [regimes]: {', '.join(sorted(bad))}; "
-                         f"valid: bandwidth, margins")
+                         f"valid: bandwidth, margins, describing_amplitudes_v")
     for key in ("bandwidth", "margins"):
         if key in reg:
             v = reg[key]
@@ -269,6 +303,11 @@ def load_requirements(path=None) -> Requirements:
             if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
                 raise ValueError(f"requirements file '{path}': regimes.{key} must be a list of regime names")
             setattr(r, f"regimes_{key}", list(v))
+    if "describing_amplitudes_v" in reg:
+        if "describing" not in r.regimes_margins:
+            raise ValueError(f"requirements file '{path}': regimes.describing_amplitudes_v is given but "
+                             f"regimes.margins = {r.regimes_margins!r} has no 'describing'")
+        r.describing_amplitudes_v = check_describing_amplitudes(reg["describing_amplitudes_v"])
     for name, b in data.get("bounds", {}).items():
         if not (isinstance(b, list) and len(b) == 2):
             raise ValueError(f"bounds for '{name}' must be [lower, upper]")
