@@ -342,6 +342,7 @@ def solve_describing(req, params=None, objective="mass", springs="caged", extra_
         rj = pj.solve(x0=x0, staged=False, warm=True)
         if not rj.success:
             rj = pj.solve(x0=x0, staged=False, warm=False)
+        rj.aux["slew_fraction"] = lam            # the slew requirement as round 0's continuation reached it
         for key in totals:
             totals[key] += rj.stats.get(key, 0)
         rec = dict(round=rnd, describing=True, status=rj.status, iterations=rj.iterations,

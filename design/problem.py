@@ -309,6 +309,10 @@ class SizingProblem:
     slew_margins : dict, optional
         Corner index → margin of the large-step slew constraint there (default ``req.slew_margin``; raised
         by ``--refine`` at a corner whose measured large step was too slow).
+
+    With ``"describing"`` in ``req.regimes_margins`` the DF margins are imposed only at the corners and
+    amplitudes whose frozen quasi-linear gains are in ``req.describing_gains``
+    (:func:`design.describing.solve_describing` supplies them round by round; :func:`size` calls it).
     """
 
     def __init__(self, req: Requirements, params: ParameterSet | None = None, objective: str = "mass",
@@ -1032,4 +1036,8 @@ def size(requirements=None, objective: str = "mass", springs: str = "caged",
     """
     from .requirements import Requirements, load_requirements
     req = requirements if isinstance(requirements, Requirements) else load_requirements(requirements)
+    if "describing" in req.regimes_margins:
+        # the DF margins need the quasi-linear gains of the design: a fixed-point iteration over NLPs
+        from .describing import solve_describing
+        return solve_describing(req, params=params, objective=objective, springs=springs)[1]
     return SizingProblem(req, params=params, objective=objective, springs=springs).solve()

@@ -96,6 +96,18 @@ def _actions(problem, result, ver, extra, req, slew=None):
     return extra, req2, actions, unfixable, slew
 
 
+def _solve(req, params, objective, springs, extra=None, slew=None):
+    """One staged NLP solve; with the describing regime among the margins, the fixed-point iteration of
+    :func:`design.describing.solve_describing` (every round one NLP over every corner and regime)."""
+    if "describing" in req.regimes_margins:
+        from .describing import solve_describing
+        return solve_describing(req, params=params, objective=objective, springs=springs, extra_bandwidth=extra,
+                                slew_margins=slew)
+    problem = SizingProblem(req, params=params, objective=objective, springs=springs, extra_bandwidth=extra,
+                            slew_margins=slew)
+    return problem, problem.solve()
+
+
 def size_and_verify(req, objective="mass", springs="caged", params=None, refine=0, run_nonlinear=True,
                     progress=None):
     """Solve, verify and (``refine`` rounds at most) refine.
@@ -110,8 +122,7 @@ def size_and_verify(req, objective="mass", springs="caged", params=None, refine=
     extra, slew = {}, {}
     cur_req = req
     rounds = []
-    problem = SizingProblem(cur_req, params=params, objective=objective, springs=springs)
-    result = problem.solve()
+    problem, result = _solve(cur_req, params, objective, springs)
     ver = verify(problem, result, run_nonlinear=run_nonlinear, progress=progress) if result.success else None
     for rnd in range(1, int(refine) + 1):
         if ver is None or ver["verified"]:
@@ -122,9 +133,7 @@ def size_and_verify(req, objective="mass", springs="caged", params=None, refine=
             break
         rounds.append({"round": rnd, "action": "; ".join(actions), "unfixable": unfixable})
         cur_req = new_req
-        problem = SizingProblem(cur_req, params=params, objective=objective, springs=springs, extra_bandwidth=extra,
-                                slew_margins=slew)
-        result = problem.solve()
+        problem, result = _solve(cur_req, params, objective, springs, extra, slew)
         ver = verify(problem, result, run_nonlinear=run_nonlinear, progress=progress) if result.success else None
     why = []
     if ver is not None and not ver["verified"]:

@@ -122,7 +122,8 @@ class Requirements:
                 raise ValueError(f"regimes.{key} is empty: give at least one of {', '.join(valid)}")
             for rg in regs:
                 if rg not in valid:
-                    hint = (" (the describing-function regime carries the margins only: regimes.margins)"
+                    hint = (" (the describing-function regime carries the margins only, in regimes.margins; the "
+                            "amplitude-dependent bandwidth is left to the nonlinear verification)"
                             if rg == "describing" else "")
                     raise ValueError(f"regimes.{key}: regime {rg!r} is unknown; valid: {', '.join(valid)}{hint}")
         if not any(r in REGIMES for r in self.regimes_margins):

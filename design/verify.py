@@ -8,8 +8,12 @@ their margins, bandwidth (first −3 dB crossing), resonance peak and poles reco
 nonlinear model every corner runs the 1.5 mm step, the −2 mm trapezoid and the 0.5 mm 50 Hz sine of the
 validation (§3.1.4, Figs. 54–62, at that corner's condition), and a small (0.05 mm) and the large step are
 checked for a limit cycle: after the transient, the spectrum of the settled response (linearly detrended,
-Hann window) must have no component above ``req.limit_cycle_max_m``.  The describing-function regime is
-covered here, by the small and large steps, not in the NLP.
+Hann window) must have no component above ``req.limit_cycle_max_m``.  When the requirements put the margins
+in the ``describing`` regime too (imposed in the NLP by :mod:`design.describing`), each corner gets the DF
+phase and gain margin at every ``req.describing_amplitudes_v`` from
+:func:`analysis.describing.describing_margins` (fundamental-only, as in the NLP; :data:`DF_F_MIN`–2 kHz),
+rows ``phase_margin_deg:describing<A>V`` and ``gain_margin_db:describing<A>V``; the optimum is not verified
+if any fails.
 """
 from __future__ import annotations
 
@@ -30,6 +34,20 @@ STEP_T_END = 0.6              # s
 SETTLED_FROM = 0.5            # fraction of the run after which the response is taken as settled (at the earliest)
 LC_WINDOW_MIN = 0.15          # s: the shortest settled window analysed
 LC_F_MIN = 10.0               # Hz: spectral components below this are drift (integrator creep), not a cycle
+DF_F_MIN = 0.1                # Hz: lowest frequency of the DF margin check (at 0.05 V the DF gain crossover of a
+                              #     low-gain design can fall below 1 Hz, where the pre-sliding bristle holds the rod)
+DF_POINTS = 160               # log-spaced frequencies of the DF margin check over DF_F_MIN … 2 kHz
+
+
+def describing_figures(params, conditions, amplitudes, model_options=None):
+    """DF margins of ``params`` at ``conditions`` for each set amplitude [V] (fundamental-only balance):
+    {amplitude: describing_margins dict}."""
+    from analysis.describing import describing_margins
+
+    from .describing import HARMONICS
+    return {float(a): describing_margins(a, conditions, params, model_options=model_options, f_min=DF_F_MIN,
+                                         f_max=2000.0, points=DF_POINTS, harmonics=HARMONICS)
+            for a in amplitudes}
 
 
 def linear_figures(params, conditions, model_options):
@@ -164,6 +182,25 @@ def verify_corner(problem, params, k, run_nonlinear=True, bandwidth_target=None)
                            gm is not None and gm >= req.gain_margin_db - TOL["margin_db"]))
             checks.append((f"max_pole_real_part:{rg}", fig["max_pole_real"], f"< −{req.pole_margin:g} 1/s",
                            fig["max_pole_real"] < -req.pole_margin))
+    if "describing" in req.regimes_margins:
+        from .describing import regime_label
+        dfm = describing_figures(ps, cond, req.describing_amplitudes_v, problem.model_options("rest"))
+        per = {}
+        for a, r in dfm.items():
+            lab = regime_label(a)
+            pm, gm = r["phase_margin_deg"], r["gain_margin_db"]
+            per[lab] = {"amplitude_v": a, "phase_margin_deg": pm, "gain_margin_db": gm,
+                        "gain_crossover_hz": r["gain_crossover_hz"], "phase_crossover_hz": r["phase_crossover_hz"],
+                        "all_converged": r["all_converged"]}
+            checks.append((f"phase_margin_deg:{lab}", pm, f"≥ {req.phase_margin_deg:g}",
+                           pm is not None and pm >= req.phase_margin_deg - TOL["margin_deg"] and r["all_converged"]))
+            checks.append((f"gain_margin_db:{lab}", gm, f"≥ {req.gain_margin_db:g}",
+                           gm is not None and gm >= req.gain_margin_db - TOL["margin_db"] and r["all_converged"]))
+        pms = [v["phase_margin_deg"] for v in per.values()]
+        gms = [v["gain_margin_db"] for v in per.values()]
+        # the worst over the amplitudes, in the per-corner table's "describing" regime column
+        regimes["describing"] = {"phase_margin_deg": None if None in pms else min(pms),
+                                 "gain_margin_db": None if None in gms else min(gms), "amplitudes": per}
     m = get_model(drive="closed", fluid=cond.fluid, **problem.model_options("rest"))
     x0, z0 = equilibrium(m, ps, m.input_vector())
     q = float(m.signal_function(["q_in1"])(x0, z0, m.input_vector(), m.parameter_vector(ps), 0)) * 6e4

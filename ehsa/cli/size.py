@@ -64,7 +64,7 @@ def _summary(problem, res, ver, rounds=()):
                                     "corner_label": _corner_label(problem, c.get("corner")), "value": c["value"],
                                     "multiplier": c["multiplier"]} for c in active],
             "corner_table": table, "verification": ver, "solve_time_s": res.solve_time, "stats": res.stats,
-            "refine": list(rounds)}
+            "refine": list(rounds), "describing": res.aux.get("describing")}
 
 
 def _limiting(res, problem):
@@ -178,6 +178,19 @@ def run(args) -> int:
         print(f"status      {res.status} ({res.iterations} Ipopt iterations, {res.solve_time:.2f} s; "
               f"{len(problem.corners)} corner(s) × regimes {'/'.join(problem.regimes)}; "
               f"{st.get('model_evaluations', {}).get('nlp_jac_g', 0)} constraint-Jacobian evaluations)")
+        dfi = res.aux.get("describing")
+        if dfi and dfi.get("rounds") and len(dfi["rounds"]) > 1:
+            print(f"describing  margins at {', '.join(f'{a:g}' for a in req.describing_amplitudes_v)} V in the NLP: "
+                  f"{len(dfi['rounds']) - 1} fixed-point round(s) after round 0, "
+                  f"{'converged' if dfi['converged'] else 'NOT converged'} (largest gain change "
+                  f"{dfi['gain_change']:.2g}, tolerance {dfi['tolerance']:g}); {res.stats.get('total_iterations')} "
+                  f"Ipopt iterations in all, {res.stats.get('total_wall_s', 0):.1f} s wall / "
+                  f"{res.stats.get('total_cpu_s', 0):.1f} s CPU")
+            for r in dfi["nlp_margins"]:
+                gm = r["gain_margin_db"]
+                print(f"  {r['corner'] + 1}: {r['label']:<26} {r['amplitude_v']:g} V  NLP PM "
+                      f"{r['phase_margin_deg']:.1f}° at {r['gain_crossover_hz']:.3g} Hz, GM "
+                      f"{'—' if gm is None else format(gm, '.2f')} dB at {r['phase_crossover_hz']:.3g} Hz")
         for k, v in res.design.items():
             print(f"  {k:<10} {v:.6g}   (thesis {thesis[k]:.6g})")
         print(f"moving mass {res.aux['moving_mass_kg'] * 1e3:.3f} g (thesis {float(m_th[0]) * 1e3:.3f} g)")
