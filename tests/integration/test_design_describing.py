@@ -3,7 +3,6 @@ margin at 0.05 V is the active constraint, re-checked by analysis.describing.des
 verification's DF rows; `ehsa size` without the DF regime unchanged."""
 import json
 
-import numpy as np
 import pytest
 
 from design import SizingProblem, load_requirements, verify
@@ -44,8 +43,14 @@ def reference(one_corner):
     return ref
 
 
-def test_df_gain_margin_is_active_at_the_optimum_and_confirmed_by_the_analysis(one_corner, reference):
-    from analysis.describing import describing_margins
+@pytest.fixture(scope="module")
+def verified(one_corner):
+    """design.verify at the DF optimum (linear checks and the DF rows by analysis.describing.describing_margins)."""
+    _, pb, res = one_corner
+    return verify(pb, res, run_nonlinear=False)
+
+
+def test_df_gain_margin_is_active_at_the_optimum_and_confirmed_by_the_analysis(one_corner, reference, verified):
     req, pb, res = one_corner
     assert res.success, res.status
     dfi = res.aux["describing"]
@@ -62,8 +67,9 @@ def test_df_gain_margin_is_active_at_the_optimum_and_confirmed_by_the_analysis(o
     # the constraint costs mass: the round-0 optimum (without it) is lighter and its DF margin is below target
     ref = reference
     assert res.aux["moving_mass_kg"] > ref.aux["moving_mass_kg"] * 1.01
-    # the analysis code at the optimum (fundamental-only DF, as in the NLP)
-    m = describing_margins(0.05, pb.corner_conditions[0], res.params, harmonics=1, f_min=0.1, points=160)
+    # the analysis code at the optimum: design.verify's DF row is analysis.describing.describing_margins
+    # (fundamental-only, as in the NLP; 160 points 0.1 Hz–2 kHz)
+    m = verified["corners"][0]["regimes"]["describing"]["amplitudes"]["describing0.05V"]
     assert m["all_converged"]
     assert m["gain_margin_db"] == pytest.approx(row["gain_margin_db"], abs=0.3)
     assert m["phase_crossover_hz"] == pytest.approx(row["phase_crossover_hz"], rel=0.02)
@@ -76,15 +82,23 @@ def _without_df(req):
     return r
 
 
-def test_verification_has_the_df_rows_and_fails_the_design_sized_without_them(one_corner, reference):
+def test_verification_has_the_df_rows(one_corner, verified):
     req, pb, res = one_corner
-    ver = verify(pb, res, run_nonlinear=False)
+    ver = verified
     rows = {c["name"]: c for c in ver["corners"][0]["checks"]}
     assert rows["gain_margin_db:describing0.05V"]["passed"]
     assert rows["gain_margin_db:describing0.05V"]["value"] == pytest.approx(10.0, abs=0.3)
     assert "phase_margin_deg:describing0.05V" in rows
     assert ver["corners"][0]["regimes"]["describing"]["gain_margin_db"] == pytest.approx(10.0, abs=0.3)
-    # the mass optimum without the DF constraint, verified against the same requirements: the DF row fails
+    assert ver["worst"]["gain_margin_db:describing0.05V"]["passed"]
+    assert not any("describing" in f["name"] for f in ver["failing"])
+
+
+@pytest.mark.slow
+def test_verification_fails_the_design_sized_without_the_df_margins(one_corner, reference):
+    """The mass optimum without the DF constraint, verified against the same requirements: the DF row fails
+    (≈ 10 s CPU: describing_margins extends its bandwidth search to 1 mHz at this design)."""
+    req, pb, res = one_corner
     ver0 = verify(pb, reference, run_nonlinear=False)
     assert not ver0["verified"]
     assert any(f["name"] == "gain_margin_db:describing0.05V@1" for f in ver0["failing"])
@@ -92,15 +106,14 @@ def test_verification_has_the_df_rows_and_fails_the_design_sized_without_them(on
     assert row0["value"] < 10.0 - 0.5
 
 
-def test_without_the_describing_regime_the_optimum_is_unchanged():
-    """solve_describing (and size()) with margins only in rest/sliding is the ordinary staged solve."""
-    req = load_requirements()
-    req.corners = []
-    pb0 = SizingProblem(req)
-    r0 = pb0.solve()
+def test_without_the_describing_regime_the_optimum_is_unchanged(one_corner, reference):
+    """solve_describing (so size() and ehsa size) with margins only in rest/sliding is the ordinary staged solve:
+    the same NLP (no DF variables or constraints) and the same optimum."""
+    req = _without_df(one_corner[0])
+    r0 = reference
     pb1, r1 = solve_describing(req)
-    assert r0.success and r1.success
-    assert pb1.nx == pb0.nx and len(pb1.lbg) == len(pb0.lbg)
+    assert r1.success
+    assert pb1.nx == len(r0.aux["x"]) and not any(k.startswith("wc_describing") for k in pb1.blocks)
     assert r1.aux["moving_mass_kg"] == pytest.approx(r0.aux["moving_mass_kg"], rel=1e-9)
     assert not any("describing" in c["name"] for c in r1.constraints)
     assert len(r1.aux["describing"]["rounds"]) == 1

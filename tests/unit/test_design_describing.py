@@ -137,3 +137,31 @@ def test_check_amplitudes_in_code():
     assert check_describing_amplitudes((0.05, 5)) == [0.05, 5.0]
     with pytest.raises(ValueError, match=r"'regimes.describing_amplitudes_v' = \[10.5\]: 10.5 is outside"):
         check_describing_amplitudes([10.5])
+
+
+def test_a_failing_df_row_leaves_the_corner_unverified(monkeypatch):
+    """verify_corner's DF rows: a DF gain margin below the target (a stand-in for describing_margins) fails the
+    corner; one above passes (the linear rows of the registry design as they are)."""
+    import importlib
+    dv = importlib.import_module("design.verify")       # (design.verify the attribute is the function)
+    req = load_requirements()
+    req.corners = []
+    req.regimes_margins = ["rest", "describing"]
+    req.describing_amplitudes_v = [0.05]
+    pb = SizingProblem(req)
+    ps = pb.params_of(np.ones(len(pb.names)))
+    calls = []
+
+    def fake(params, conditions, amplitudes, model_options=None, gm=5.0):
+        calls.append(list(amplitudes))
+        return {0.05: {"phase_margin_deg": 70.0, "gain_margin_db": gm, "gain_crossover_hz": 100.0,
+                       "phase_crossover_hz": 400.0, "all_converged": True}}
+    monkeypatch.setattr(dv, "describing_figures", fake)
+    rec = dv.verify_corner(pb, ps, 0, run_nonlinear=False)
+    rows = {c["name"]: c for c in rec["checks"]}
+    assert calls == [[0.05]]
+    assert not rows["gain_margin_db:describing0.05V"]["passed"] and rows["phase_margin_deg:describing0.05V"]["passed"]
+    assert rec["regimes"]["describing"]["gain_margin_db"] == 5.0 and not rec["linear_ok"]
+    monkeypatch.setattr(dv, "describing_figures", lambda *a, **k: fake(*a, gm=8.05, **k))
+    rec = dv.verify_corner(pb, ps, 0, run_nonlinear=False)
+    assert {c["name"]: c for c in rec["checks"]}["gain_margin_db:describing0.05V"]["passed"]   # within 0.1 dB
