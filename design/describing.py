@@ -5,8 +5,8 @@ linear loop of the centred operating point with three parameters replaced by *qu
 depend on the amplitudes the balanced loop has at the test frequency (thesis §3.2; fundamental-only
 balance, ``harmonics=1``):
 
-* σ₀ → σ₀'(ω) = Re N_f/X-part of the LuGre seal friction DF plus the cage/collar spring DF less its rest
-  slope (the friction law of §2.4 and the spring law, described on the rod amplitude X);
+* σ₀ → σ₀'(ω) = Re N_f, the equivalent stiffness of the LuGre seal friction DF, plus the cage/collar spring
+  DF less its rest slope (the friction law of §2.4 and the spring law, both described on the rod amplitude X);
 * σ₁ → σ₁'(ω) = Im N_f/ω − γ (the DF damping less the viscous term already in the model);
 * K_p, K_i → k_s(ω)·K_p, k_s(ω)·K_i (k_s the DF of the PI clip ±v_max and the jet-pipe stop chain,
   described on the PI output amplitude U).
@@ -337,8 +337,7 @@ def solve_describing(req, params=None, objective="mass", springs="caged", extra_
         pj = SizingProblem(rq, params=params, objective=objective, springs=springs, extra_bandwidth=extra_bandwidth,
                            slew_margins=slew, slew_constraint=lam is not None)
         x0 = initial_crossovers(pj, pj.initial_guess(d))
-        if objective != "bandwidth":
-            x0[pj.blocks["fbw"]] = res.aux["x"][pb.blocks["fbw"]]
+        x0[pj.blocks["fbw"]] = res.aux["x"][pb.blocks["fbw"]]     # the previous round's (bandwidth objective)
         rj = pj.solve(x0=x0, staged=False, warm=True)
         if not rj.success:
             rj = pj.solve(x0=x0, staged=False, warm=False)
