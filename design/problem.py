@@ -309,6 +309,10 @@ class SizingProblem:
     slew_margins : dict, optional
         Corner index → margin of the large-step slew constraint there (default ``req.slew_margin``; raised
         by ``--refine`` at a corner whose measured large step was too slow).
+
+    With ``"describing"`` in ``req.regimes_margins`` the DF margins are imposed only at the corners and
+    amplitudes whose frozen quasi-linear gains are in ``req.describing_gains``
+    (:func:`design.describing.solve_describing` supplies them round by round; :func:`size` calls it).
     """
 
     def __init__(self, req: Requirements, params: ParameterSet | None = None, objective: str = "mass",
@@ -517,6 +521,9 @@ class SizingProblem:
                         res = ca.mtimes(A_c, vec) - lam * vec
                         lay[f"pole_{rg}"] = (f"lam_{rg}_{k}", f"vec_{rg}_{k}", len(g))
                         add(res, 0.0, 0.0, f"integrator_eigenpair:{rg}", k)
+            # ---- describing-function margins (design/describing.py: frozen quasi-linear gains) ----------
+            from .describing import add_margin_constraints
+            add_margin_constraints(self, k, corner, add, var, lay, w_r, p)
             self.layout["corners"].append(lay)
         P = P0
         # ---- corner-independent: forces at rest, geometry, gains -------------------------------------
@@ -694,7 +701,8 @@ class SizingProblem:
             x0[self.blocks[f"wm_{k}"]] = self._blocked_state(w_rest, ps, mc_r, moving=(self.req.large_step_m, v_req),
                                                             start=x0[self.blocks[f"wb_{k}"]])
         x0[self.blocks["fbw"]] = self.req.bandwidth_hz / 100.0
-        return x0
+        from .describing import initial_crossovers
+        return initial_crossovers(self, x0)
 
     def _equilibrium(self, mc, ps, start=None, alt=None):
         """The centred equilibrium by :func:`analysis.simulation.equilibrium`; where that rejects every candidate
@@ -1028,4 +1036,8 @@ def size(requirements=None, objective: str = "mass", springs: str = "caged",
     """
     from .requirements import Requirements, load_requirements
     req = requirements if isinstance(requirements, Requirements) else load_requirements(requirements)
+    if "describing" in req.regimes_margins:
+        # the DF margins need the quasi-linear gains of the design: a fixed-point iteration over NLPs
+        from .describing import solve_describing
+        return solve_describing(req, params=params, objective=objective, springs=springs)[1]
     return SizingProblem(req, params=params, objective=objective, springs=springs).solve()
