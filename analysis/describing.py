@@ -85,6 +85,8 @@ HARMONICS = 7
 #: the odd-harmonic balance runs where the fundamental-only balance has the PI output amplitude above this
 #: fraction of the nearer limit (the ±v_max clip or the voltage x_lim/h0 that reaches the travel stop)
 ONSET_FRACTION = 0.5
+#: a harmonic balance starts from the converged descriptors of a higher frequency at most this factor above it
+WARM_START_RATIO = 2.0
 _OUTPUTS = ("x", "v_com", "x_jp", "x_volt", "v_fb", "v_err")
 
 
@@ -530,10 +532,16 @@ class _MultiHarmonic:
         self.tm = (np.arange(n) + 0.5) * self.h
         nf = _FLOW_POINTS
         self.tf = np.arange(nf) * (2 * math.pi / nf)
-        self.dAq = [np.outer(ports.bq[:, i], ports.Cq[i]) for i in range(2)]
+        # the receiver-flow gains N_q act on the jet-pipe deflection's part of the linear net flow (columns
+        # x_jp of Cq): the net flow itself vanishes in the quasi-static limit (A·jωX → 0 while its deflection
+        # and pressure parts cancel), so a gain on it is ill-conditioned there (at −40 °C, 5 V it ran to
+        # |N_q| ≈ 1e7 below 0.03 Hz and the balance did not converge)
+        self.jp = [i for i, nm in enumerate(lp.op.model.state_names) if nm.startswith("x_jp")]
+        self.Cjp = np.zeros_like(ports.Cq)
+        self.Cjp[:, self.jp] = ports.Cq[:, self.jp]
+        self.dAq = [np.outer(ports.bq[:, i], self.Cjp[i]) for i in range(2)]
         P = lp.op.params
         self.kp, self.ki = P["K_p"], P["K_i"]
-        self.jp = [i for i, nm in enumerate(lp.op.model.state_names) if nm.startswith("x_jp")]
         self.evaluations = 0
         self.d_mean = np.zeros(2)                      # chamber mean-pressure shifts (scaled), warm start
         self._ep = {k: np.exp(1j * k * self.tm) for k in self.ks_h}        # e^{jkθ} on the half period
@@ -693,9 +701,11 @@ class _MultiHarmonic:
         self.d_mean = d
         Q = [2.0 / nf * q @ np.conj(Ek) for Ek in E]
         L = [pt.Cq @ Xk for Xk in Xs]
-        nq = Q[0] / L[0]
-        return nq[0], nq[1], [(Qk[0] - nq[0] * Lk[0], Qk[1] - nq[1] * Lk[1]) for Qk, Lk in zip(Q[1:], L[1:])], \
-            d * scale[list(pt.ip)]
+        Lj = [self.Cjp @ Xk for Xk in Xs]
+        # loop flow at harmonic k: L_k + (N_q − 1)·Lj_k + r_k, with Q_1 = L_1 + (N_q − 1)·Lj_1 at the fundamental
+        nq = 1.0 + (Q[0] - L[0]) / Lj[0]
+        return nq[0], nq[1], [tuple(Qk[i] - Lk[i] - (nq[i] - 1.0) * Ljk[i] for i in range(2))
+                              for Qk, Lk, Ljk in zip(Q[1:], L[1:], Lj[1:])], d * scale[list(pt.ip)]
 
     def forward_ratio(self):
         """x_jp/V_com of the linear model at k·ω (k = 0 … _CHAIN_POINTS/2) over its static value h0
@@ -766,14 +776,15 @@ def _anderson(g, y0, tol, max_iter, depth=6, beta=0.5):
     return y, False
 
 
-def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=80):
+def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=80, warm=None):
     """Multi-harmonic balance at ω from the fundamental-only balance ``start`` (its σ₀', σ₁', k_s).
 
     An Anderson-accelerated fixed-point iteration on the descriptors (:class:`_MultiHarmonic`), then
-    Powell's hybrid method on their scaled residual if it has not settled.  Returns (outputs at ω, info, evaluations,
-    converged).
+    Powell's hybrid method on their scaled residual if it has not settled.  ``warm``: the converged
+    descriptors of a neighbouring frequency, tried first (frequency continuation); the start from the
+    fundamental-only balance is the fallback.  Returns (outputs at ω, info, evaluations, converged);
+    ``info["start"]`` says which start converged ("neighbour", "fundamental" or None).
     """
-    from scipy.optimize import root
     mh = _MultiHarmonic(lp, ports, w, A, harmonics)
     v = np.zeros(mh.size, complex)
     v[:5] = [start[0], start[1], start[2], 1, 1]
@@ -784,21 +795,35 @@ def _balance_harmonics(lp, ports, w, A, start, harmonics, tol=1e-6, max_iter=80)
     sc = [lp.f_const[1], lp.f_const[2], max(abs(start[2]), 1e-3), 1, 1]
     for _ in mh.ks_h[1:]:
         sc += [abs(start[2] * Y1["u"]), abs((new[0] + lp.spring_slope0) * Y1["x"]) + 1e-12,
-               abs(ports.Cq[0] @ X1) + 1e-30, abs(ports.Cq[1] @ X1) + 1e-30]
+               abs(mh.Cjp[0] @ X1) + 1e-30, abs(mh.Cjp[1] @ X1) + 1e-30]
     scale = np.array(sc, float)
 
     def resid(y):
         vv = _unpack(y, scale)
         return _pack(mh.phi(vv)[0] - vv, scale)
-    y, converged = _anderson(resid, _pack(v, scale), tol, max_iter)
+    how = None
+    if warm is not None and np.shape(warm) == v.shape and np.all(np.isfinite(warm)):
+        y, converged = _solve_balance(resid, _pack(np.asarray(warm, complex), scale), tol, max_iter)
+        how = "neighbour" if converged else None
+    if how is None:
+        y, converged = _solve_balance(resid, _pack(v, scale), tol, max_iter)
+        how = "fundamental" if converged else None
+    v = _unpack(y, scale)
+    _, info = mh.phi(v)
+    info.update(descriptors=v, evaluations=mh.evaluations, start=how)
+    return info["Y"][0], info, mh.evaluations, converged
+
+
+def _solve_balance(resid, y0, tol, max_iter):
+    """Anderson's fixed point from ``y0``, then Powell's hybrid method if it has not settled: (y, converged
+    with max |resid(y)| < tol)."""
+    from scipy.optimize import root
+    y, converged = _anderson(resid, y0, tol, max_iter)
     if not converged:
         sol = root(resid, y, method="hybr", options={"xtol": tol * 1e-2})
         if np.all(np.isfinite(sol.x)) and float(np.max(np.abs(resid(sol.x)))) < tol:
             converged, y = True, sol.x
-    v = _unpack(y, scale)
-    _, info = mh.phi(v)
-    info.update(descriptors=v, evaluations=mh.evaluations)
-    return info["Y"][0], info, mh.evaluations, converged
+    return y, converged
 
 
 def _check_amplitude(amplitude_v, v_max=10.0):
@@ -843,20 +868,42 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
     """
     if loop not in LOOPS:
         raise ValueError(f"loop '{loop}' is unknown; valid: {', '.join(LOOPS)}")
-    if not (isinstance(harmonics, (int, np.integer)) and harmonics % 2 == 1 and 1 <= harmonics <= 15):
-        raise ValueError(f"harmonics = {harmonics!r} is outside the valid range: an odd integer 1..15")
+    _check_harmonics(harmonics)
     f = np.atleast_1d(np.asarray(f_hz, float))
     if f.size == 0 or not np.all(np.isfinite(f)) or np.any(f <= 0) or np.any(f > 1e5):
         raise ValueError(f"f_hz = {f_hz!r} must be frequencies in (0, 1e5] Hz")
+    lp, A = _setup(amplitude_v, conditions, params, model_options, harmonics)
+    return _response(lp, f, A, harmonics, loop)[0]
+
+
+def _check_harmonics(harmonics):
+    if not (isinstance(harmonics, (int, np.integer)) and harmonics % 2 == 1 and 1 <= harmonics <= 15):
+        raise ValueError(f"harmonics = {harmonics!r} is outside the valid range: an odd integer 1..15")
+
+
+def _setup(amplitude_v, conditions, params, model_options, harmonics):
+    """(loop, amplitude) after the checks of :func:`describing_response` (ValueError naming the input)."""
+    _check_harmonics(harmonics)
     lp = _loop(conditions, params, model_options)
     A = _check_amplitude(amplitude_v, lp.v_max)
     if harmonics > 1 and lp.op.model.receiver_model != "momentum":
         raise ValueError(f"harmonics = {harmonics} needs the momentum receiver model (receiver_model "
                          f"'{lp.op.model.receiver_model}' has algebraic receiver pressures, which the "
                          f"receiver-flow describing function does not follow); use harmonics = 1 with it")
-    cl, ol, amps, dfs, its, conv = [], [], [], [], [], []
-    ports = None
-    for fk in f:
+    return lp, A
+
+
+def _response(lp, f, A, harmonics, loop, warm=None, ports=None):
+    """:func:`describing_response` on a built loop: (result dict, warm, ports) with ``warm`` = (frequency,
+    descriptors) of the lowest converged harmonic balance (to continue below ``f``) and ``ports`` to reuse."""
+    n = f.size
+    cl, ol = np.zeros(n, complex), np.zeros(n, complex)
+    amps, dfs, its, conv = [None] * n, [None] * n, [0] * n, [False] * n
+    # highest frequency first: where the harmonic balance runs, each frequency starts from the converged
+    # descriptors of its higher neighbour (frequency continuation, like the campaign's descending chains);
+    # from a cold start the balance did not converge below ≈ 0.6 Hz at −40 °C, 5 V (docs/linearisation.md §8)
+    for i in np.argsort(-f, kind="stable"):
+        fk = f[i]
         w = 2 * math.pi * fk
         Y, df, am, it, ok = _balance(lp, w, A)
         df.update(chain_phase_deg=0.0, flow_gain=1.0, flow_phase_deg=0.0, chamber_mean_shift_pa=0.0, harmonics=1)
@@ -867,8 +914,11 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
             ports = _ports(lp) if ports is None else ports
             start = (df["friction_stiffness_n_per_m"] + df["spring_stiffness_n_per_m"],
                      df["friction_damping_ns_per_m"] - lp.f_const[4], df["chain_gain"])
-            Yh, info, ev, okh = _balance_harmonics(lp, ports, w, A, start, harmonics)
+            near = warm is not None and warm[0] / fk <= WARM_START_RATIO
+            Yh, info, ev, okh = _balance_harmonics(lp, ports, w, A, start, harmonics,
+                                                   warm=warm[1] if near else None)
             v = info["descriptors"]
+            warm = (fk, v) if okh else warm
             Y = {k: val / A for k, val in Yh.items()}
             it, ok = it + ev, okh
             kc = df["spring_stiffness_n_per_m"]
@@ -879,23 +929,27 @@ def describing_response(f_hz, amplitude_v, conditions: Conditions | None = None,
                       saturation_gain=saturation_df(abs(Yh["u"]), lp.v_max))
             am = {"x_m": float(abs(Yh["x"])), "u_v": float(abs(Yh["u"])), "x_jp_m": float(abs(Yh["x_jp"])),
                   "error_v": float(abs(Yh["v_err"])), "u3_v": float(abs(info["Y"][1]["u"]))}
-        cl.append(Y["x_volt"])
-        ol.append(Y["v_fb"] / Y["v_err"])
-        amps.append(am)
-        dfs.append(df)
-        its.append(it)
-        conv.append(ok)
-    cl, ol = np.array(cl), np.array(ol)
+        df["start"] = info["start"] if df["harmonics"] > 1 else "small-signal"
+        cl[i] = Y["x_volt"]
+        ol[i] = Y["v_fb"] / Y["v_err"]
+        amps[i], dfs[i], its[i], conv[i] = am, df, it, bool(ok)
     G = cl if loop == "closed" else ol
     return {"f_hz": f, "mag_db": 20 * np.log10(np.abs(G)), "phase_deg": np.degrees(np.unwrap(np.angle(G))),
             "response": G, "cl": cl, "ol": ol, "amplitudes": amps, "df": dfs, "iterations": its,
-            "converged": conv, "amplitude_v": A, "loop": loop}
+            "converged": conv, "amplitude_v": A, "loop": loop}, warm, ports
 
 
 #: log-spaced frequencies of :func:`describing_margins` (and of ``ehsa bode --regime describing``)
 DF_POINTS = 120
 #: lowest frequency [Hz] the bandwidth search extends to when the DF closed loop is below −3 dB at ``f_min``
 DF_BANDWIDTH_F_FLOOR = 1e-3
+#: frequencies a decade of the grid that :func:`describing_margins` adds below ``f_min`` (a balance's
+#: neighbour is then 0.08 decade away, close enough for the frequency continuation to start from it)
+DF_POINTS_PER_DECADE_BELOW = 12
+#: the search below ``f_min`` stops after this many harmonic balances in a row that did not converge (below
+#: ≈ 0.03 Hz at −40 °C, 0.5–5 V the chain gain of the integrating PI runs to zero: the anti-windup, not
+#: described, acts there, docs/linearisation.md §8)
+DF_BELOW_MAX_FAILED = 3
 
 
 def describing_margins(amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
@@ -907,51 +961,100 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     sampled on ``points`` log-spaced frequencies and interpolated (:func:`analysis.frequency.sampled_margins`).
     Bandwidth and peak are defined as in the rest and sliding regimes (``analysis.margins``: relative to the
     closed loop's DC gain), here the unit gain that the PI's integral action gives a slow enough sine: the
-    bandwidth is the last −3 dB crossing of |T_DF| (absolute), the peak the maximum of |T_DF| in dB.  Where
-    the DF closed loop is already below −3 dB at ``f_min`` (the actuator cannot follow that amplitude there,
-    e.g. MIL-PRF-83282 at −40 °C), the grid is extended downward a decade at a time, to
-    ``DF_BANDWIDTH_F_FLOOR``, until it is not; if it never is, ``bandwidth_hz`` is that floor, flagged as an
-    upper bound (``bandwidth_upper_bound``).  A DF margin is the margin of the loop *at that amplitude*: the
-    gain that would make the balanced loop oscillate, not a small-signal margin.
+    bandwidth is the last −3 dB crossing of |T_DF| (absolute), the peak the maximum of |T_DF| in dB on the
+    ``points`` grid.
+
+    **Below** ``f_min``: the in-loop open loop has the PI's integrator, so |L| grows without bound as the
+    frequency falls; where it is below 0 dB at ``f_min`` (a gain crossover lies below) or the closed loop is
+    already below −3 dB there (the actuator cannot follow that amplitude, e.g. MIL-PRF-83282 at −40 °C), the
+    grid is extended downward a decade at a time (``DF_POINTS_PER_DECADE_BELOW`` frequencies a decade, each
+    harmonic balance started from its converged higher neighbour) to ``DF_BANDWIDTH_F_FLOOR``, until neither
+    holds at the lowest converged frequency; margins and bandwidth are taken on the whole grid.  If the
+    closed loop never reaches −3 dB, ``bandwidth_hz`` is the floor, flagged as an upper bound
+    (``bandwidth_upper_bound``).
+
+    **Convergence**: a frequency whose harmonic balance did not converge is not used for any figure (left
+    out of the interpolation) and is listed in ``not_converged_hz``.  A DF margin is the margin of the loop
+    *at that amplitude*: the gain that would make the balanced loop oscillate, not a small-signal margin.
 
     Returns
     -------
     dict
         gain_margin_db, phase_margin_deg, gain_crossover_hz, phase_crossover_hz, bandwidth_hz,
-        bandwidth_upper_bound, bandwidth_f_min_hz (lowest frequency used for it), bandwidth_rel_f_min_hz
-        (relative to the level at ``f_min``: the nonlinear campaign's definition), resonance_peak_db,
-        resonance_hz, amplitude_v, all_converged; with ``return_response`` also ``response`` (the
-        :func:`describing_response` dict on the ``points`` grid).
+        bandwidth_upper_bound, bandwidth_f_min_hz (lowest frequency of the grid), margin_f_min_hz (the
+        same: the crossovers are searched down to it), bandwidth_rel_f_min_hz (relative to the level at
+        ``f_min``: the nonlinear campaign's definition), resonance_peak_db, resonance_hz, amplitude_v,
+        all_converged, not_converged_hz (sorted), n_frequencies (all grids); with ``return_response`` also
+        ``response`` (the :func:`describing_response` dict on the ``points`` grid) and ``response_below``
+        (the same on the frequencies added below ``f_min``, or None).
     """
     from .frequency import sampled_bandwidth, sampled_margins
     if not (0 < f_min < f_max <= 1e5):
         raise ValueError(f"frequency range [{f_min!r}, {f_max!r}] Hz is invalid; valid: 0 < f_min < f_max <= 1e5")
     if not (isinstance(points, (int, np.integer)) and 8 <= points <= 5000):
         raise ValueError(f"points = {points!r} is outside the valid range 8..5000")
+    lp, A = _setup(amplitude_v, conditions, params, model_options, harmonics)
     f = np.logspace(math.log10(f_min), math.log10(f_max), int(points))
-    r = describing_response(f, amplitude_v, conditions, params, "closed", model_options, harmonics)
-    out = sampled_margins(f, r["ol"])
+    r, warm, ports = _response(lp, f, A, harmonics, "closed")
     half = 1.0 / math.sqrt(2.0)
-    f_bw, cl_bw, conv = f, np.asarray(r["cl"]), list(r["converged"])
-    while not abs(cl_bw[0]) >= half and f_bw[0] > DF_BANDWIDTH_F_FLOOR * (1 + 1e-9):
-        lo = max(math.log10(f_bw[0]) - 1.0, math.log10(DF_BANDWIDTH_F_FLOOR))
-        fe = np.logspace(lo, math.log10(f_bw[0]), 9)[:-1]
-        re_ = describing_response(fe, amplitude_v, conditions, params, "closed", model_options, harmonics)
-        f_bw, cl_bw = np.concatenate([fe, f_bw]), np.concatenate([re_["cl"], cl_bw])
-        conv = list(re_["converged"]) + conv
-    upper = not abs(cl_bw[0]) >= half
-    out["bandwidth_hz"] = float(f_bw[0]) if upper else sampled_bandwidth(f_bw, cl_bw, ref=1.0)
+    F, CL, OL, conv = f, np.asarray(r["cl"]), np.asarray(r["ol"]), np.asarray(r["converged"], bool)
+    below = []
+
+    def needs_lower():
+        ok = np.flatnonzero(conv)
+        if ok.size == 0:
+            return True
+        i0 = ok[0]
+        return abs(OL[i0]) < 1.0 or abs(CL[i0]) < half
+    step = 10 ** (-1.0 / DF_POINTS_PER_DECADE_BELOW)
+    failed_in_row = 0
+    while needs_lower() and F[0] > DF_BANDWIDTH_F_FLOOR * (1 + 1e-9) and failed_in_row < DF_BELOW_MAX_FAILED:
+        fe = np.array([max(F[0] * step, DF_BANDWIDTH_F_FLOOR)])
+        re_, warm, ports = _response(lp, fe, A, harmonics, "closed", warm=warm, ports=ports)
+        below.append(re_)
+        F = np.concatenate([fe, F])
+        CL, OL = np.concatenate([re_["cl"], CL]), np.concatenate([re_["ol"], OL])
+        conv = np.concatenate([np.asarray(re_["converged"], bool), conv])
+        failed_in_row = 0 if conv[0] else failed_in_row + 1
+    # only converged balances give figures; the others are reported
+    out = sampled_margins(F[conv], OL[conv])
+    Fc, CLc = F[conv], CL[conv]
+    upper = not (CLc.size and abs(CLc[0]) >= half)
+    # an upper bound: the closed loop is below −3 dB down to the lowest converged frequency
+    out["bandwidth_hz"] = (float(Fc[0]) if Fc.size else None) if upper else sampled_bandwidth(Fc, CLc, ref=1.0)
     out["bandwidth_upper_bound"] = bool(upper)
-    out["bandwidth_f_min_hz"] = float(f_bw[0])
+    out["bandwidth_f_min_hz"] = float(Fc[0]) if Fc.size else float(F[0])
+    out["margin_f_min_hz"] = float(Fc[0]) if Fc.size else float(F[0])
+    # the search stopped where the balance stopped converging (DF_BELOW_MAX_FAILED in a row) with a
+    # crossover or the bandwidth still below: the figure is then not established there
+    out["search_stopped_hz"] = float(F[0]) if (failed_in_row >= DF_BELOW_MAX_FAILED and needs_lower()) else None
     # the nonlinear campaign's definition (thesis §3.2.2: relative to the lowest test frequency), for comparisons
     # with `ehsa sweep`; equal to ``bandwidth_hz`` where the closed loop follows the command at f_min
-    out["bandwidth_rel_f_min_hz"] = sampled_bandwidth(f, r["cl"])
-    mag = 20 * np.log10(np.abs(r["cl"]))
-    k = int(np.nanargmax(mag))
-    out["resonance_peak_db"] = float(mag[k])
-    out["resonance_hz"] = float(f[k])
+    ok_main = np.asarray(r["converged"], bool)
+    out["bandwidth_rel_f_min_hz"] = sampled_bandwidth(f[ok_main], np.asarray(r["cl"])[ok_main])
+    mag = np.where(ok_main, 20 * np.log10(np.abs(r["cl"])), np.nan)
+    if np.any(ok_main):
+        k = int(np.nanargmax(mag))
+        out["resonance_peak_db"], out["resonance_hz"] = float(mag[k]), float(f[k])
+    else:
+        out["resonance_peak_db"] = out["resonance_hz"] = None
     out["amplitude_v"] = r["amplitude_v"]
-    out["all_converged"] = bool(all(conv))
+    out["all_converged"] = bool(np.all(conv))
+    out["not_converged_hz"] = [float(x) for x in np.sort(F[~conv])]
+    out["n_frequencies"] = int(F.size)
     if return_response:
         out["response"] = r
+        out["response_below"] = _join(below[::-1]) if below else None
+    return out
+
+
+def _join(parts):
+    """One :func:`describing_response` dict from consecutive ones (ascending frequency blocks)."""
+    out = dict(parts[0])
+    for key in ("f_hz", "mag_db", "response", "cl", "ol"):
+        out[key] = np.concatenate([p[key] for p in parts])
+    for key in ("amplitudes", "df", "iterations", "converged"):
+        out[key] = [x for p in parts for x in p[key]]
+    G = out["response"]
+    out["phase_deg"] = np.degrees(np.unwrap(np.angle(G)))
     return out

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from analysis.simulation import Conditions
 from analysis.describing import (coulomb_df, describing_margins, describing_response, jet_pipe_chain_df, lugre_df,
                                  saturation_df, static_df)
 
@@ -233,7 +234,26 @@ def test_receiver_flow_describing_function_limits(balance_parts):
     q = np.array([float(f(ca.DM(xs[:, k]), lp.op.z0, lp.op.u0, lp.op.pvec, 0.0)) for k in range(1024)])
     Q1 = 2 * np.mean(q * np.exp(-1j * th))
     assert abs(np.mean(q)) < 1e-3 * abs(Q1)
-    assert abs(nq1 * (pt.Cq[0] @ Xb) - Q1) < 2e-3 * abs(Q1)
+    # the DF gain acts on the deflection's part of the linear net flow (x_jp columns of Cq): linear flow +
+    # (N_q − 1)·deflection part = the nonlinear fundamental
+    jp = [names.index("x_jp1"), names.index("x_jp2")]
+    lin, lin_jp = pt.Cq[0] @ Xb, pt.Cq[0, jp] @ Xb[jp]
+    assert abs(lin + (nq1 - 1) * lin_jp - Q1) < 2e-3 * abs(Q1)
+    # at the stop the deflection delivers less flow than the linear law: a gain below 1
+    assert 0.8 < abs(nq1) < 0.99
+
+
+def test_receiver_flow_gain_stays_finite_in_the_quasi_static_limit():
+    """The receiver-flow DF is a gain on the deflection's part of the net flow, not on the net flow itself,
+    which vanishes as ω → 0 (A·jωX) while its deflection and pressure parts cancel: at −40 °C, 5 V the old
+    gain on the net flow ran to |N_q| ≈ 1e7 below 0.03 Hz and the balance did not converge below 0.6 Hz."""
+    r = describing_response([0.1, 0.18, 0.32, 0.56, 1.0], 5.0, Conditions(temperature=233.15))
+    assert all(r["converged"])
+    for d in r["df"]:
+        assert d["harmonics"] == 7 and 0.85 < d["flow_gain"] < 0.95       # 0.91 measured
+    # highest frequency first, each started from its converged higher neighbour (from the fundamental-only
+    # start the balance did not converge at 0.1–0.5 Hz here)
+    assert [d["start"] for d in r["df"]] == ["neighbour"] * 4 + ["fundamental"]
 
 
 def test_harmonics_option():
