@@ -6,8 +6,10 @@ module evaluates, at every *corner* of that envelope and in every small-signal *
 
 * ``rest``: the exact linearisation at the centred equilibrium with the seal in pre-sliding (LuGre
   bristle spring σ₀ and damper σ₁ + σ₂ on the rod; rod amplitudes below the bristle range);
-* ``sliding``: the linearisation with the seal friction acting only through its viscous slope γ (the
-  conservative small-signal model of a rod that keeps moving; ``friction_law="viscous"``);
+* ``sliding``: the linearisation with the seal friction acting only through its viscous slope γ
+  (``friction_law="viscous"``) at the operating point of a sliding rod: the state of a 50 mm/s
+  set-point ramp (:func:`analysis.sliding_check.sliding_loops`, the moving point that the nonlinear
+  ramp-and-sine check validates); at the centred point where the rod cannot slide at that speed (cold);
 * ``describing``: the quasi-linear frequency response at a given set amplitude, friction, PI saturation
   and jet-pipe stop replaced by their sinusoidal-input describing functions
   (:mod:`analysis.describing`), so one row per amplitude;
@@ -112,14 +114,24 @@ def _linear_row(corner: Corner, regime: str, params, model_options) -> dict:
     from .linearise import closed_loop, open_loop, operating_point, regime_options
     from .margins import analyse
     cond = corner.conditions()
-    opts = regime_options(regime, model_options)
-    m_ol = analyse(open_loop(op=operating_point(cond, params, drive="open", model_options=opts)))
-    m_cl = analyse(closed_loop(op=operating_point(cond, params, drive="closed", model_options=opts)), loop=False)
+    extra = {}
+    if regime == "sliding":
+        # the sliding rod's operating point (the validated moving-point linearisation on the 50 mm/s ramp);
+        # centred where the rod cannot slide at that speed (analysis.sliding_check.sliding_loops)
+        from .sliding_check import sliding_loops
+        s = sliding_loops(cond, params, model_options)
+        m_ol, m_cl = analyse(s["open"]), analyse(s["closed"], loop=False)
+        extra = {"sliding_point": s["point"], "sliding_note": s["note"],
+                 "sliding_speed_m_per_s": s["rate"] if s["point"] == "moving" else None}
+    else:
+        opts = regime_options(regime, model_options)
+        m_ol = analyse(open_loop(op=operating_point(cond, params, drive="open", model_options=opts)))
+        m_cl = analyse(closed_loop(op=operating_point(cond, params, drive="closed", model_options=opts)), loop=False)
     return {"phase_margin_deg": m_ol.phase_margin_deg, "gain_margin_db": m_ol.gain_margin_db,
             "gain_crossover_hz": m_ol.gain_crossover_hz, "phase_crossover_hz": m_ol.phase_crossover_hz,
             "main_phase_margin_deg": m_ol.main_phase_margin_deg,
             "bandwidth_hz": m_cl.bandwidth_hz, "resonance_peak_db": m_cl.resonance_peak_db,
-            "resonance_hz": m_cl.resonance_hz, "closed_loop_stable": bool(m_cl.stable_poles)}
+            "resonance_hz": m_cl.resonance_hz, "closed_loop_stable": bool(m_cl.stable_poles), **extra}
 
 
 def _describing_row(corner: Corner, amplitude_v: float, params, model_options) -> dict:
@@ -131,6 +143,8 @@ def _describing_row(corner: Corner, amplitude_v: float, params, model_options) -
     row = {k: d.get(k) for k in keys}
     row["closed_loop_stable"] = d.get("closed_loop_stable")     # the DF gives no poles: None
     row["df_converged"] = d.get("all_converged")                # the harmonic balance at every frequency
+    row["df_not_converged_hz"] = d.get("not_converged_hz")        # left out of the figures, listed
+    row["df_f_min_hz"] = d.get("margin_f_min_hz")                 # crossovers searched down to it
     return row
 
 
@@ -211,7 +225,7 @@ def worst_cases(rows: list[dict]) -> dict:
 def _where(r) -> dict:
     return {"fluid": r["fluid"], "temperature_c": r["temperature_c"], "supply_mpa": r["supply_mpa"],
             "return_mpa": r["return_mpa"], "regime": r["regime"], "amplitude_v": r["amplitude_v"],
-            "label": r["label"] + f", {r['regime']}" + (f" {r['amplitude_v']:g} V" if r["amplitude_v"] else "")}
+            "label": r["label"] + f", {_regime_label(r)}"}
 
 
 def margin_envelope(corners=None, regimes=REGIMES, amplitudes_v=AMPLITUDES_V, params: ParameterSet | None = None,
@@ -349,7 +363,8 @@ def _pf(ok):
 
 
 def _regime_label(r):
-    return r["regime"] + (f" {r['amplitude_v']:g} V" if r.get("amplitude_v") else "")
+    centred = r["regime"] == "sliding" and r.get("sliding_point") == "centred"
+    return r["regime"] + (f" {r['amplitude_v']:g} V" if r.get("amplitude_v") else "") + (" (centred)" if centred else "")
 
 
 def to_markdown(rep: dict, images=()) -> str:
@@ -364,8 +379,10 @@ def to_markdown(rep: dict, images=()) -> str:
          + f" = {rep['n_evaluations']} evaluations in {rep['elapsed_s']:.0f} s"
          + (f"; **{rep['n_failed']} failed** (listed below)" if rep["n_failed"] else "") + ".", "",
          "Regimes: *rest* — linearised at the centred equilibrium, seal in pre-sliding (LuGre σ₀, σ₁ + σ₂); "
-         "*sliding* — linearised with the seal acting only through its viscous slope γ (a rod that keeps "
-         "moving; conservative); *describing* — friction, PI saturation and jet-pipe stop replaced by their "
+         "*sliding* — linearised with the seal acting only through its viscous slope γ at the state of a rod "
+         "sliding on a 50 mm/s set-point ramp (2.5·v_Stribeck; the moving point the nonlinear ramp-and-sine check "
+         "validates), or at the centred point where the rod cannot slide at that speed (marked *(centred)*); "
+         "*describing* — friction, PI saturation and jet-pipe stop replaced by their "
          "describing functions at the set amplitude. Margins of the open loop err → V_F/B on its worst "
          "crossing; bandwidth and peak of the closed loop V_set → x_volt.", "",
          "## Targets of §3.2 at the worst case", "",

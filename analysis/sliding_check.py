@@ -47,8 +47,8 @@ from .margins import analyse, frequency_response
 from .signals import Segment, _Signal
 from .simulation import Conditions, simulate
 
-__all__ = ["SlidingRamp", "RampWithSine", "fit_fundamental", "fit_window", "reference_run",
-           "sliding_response_point", "moving_point_loops", "sliding_check", "sliding_margins"]
+__all__ = ["SlidingRamp", "RampWithSine", "RampNotFollowed", "fit_fundamental", "fit_window", "reference_run",
+           "sliding_response_point", "moving_point_loops", "sliding_check", "sliding_margins", "sliding_loops"]
 
 
 #: The ramp alone must hold the rod at the ramp speed within this fraction after ``t_skip``.
@@ -188,20 +188,32 @@ def _prepare(conditions, params, ramp):
     return conditions, params, ramp
 
 
+class RampNotFollowed(ValueError):
+    """The rod does not follow the set-point ramp within ``RAMP_FOLLOW_TOL``: it is not sliding at the ramp speed."""
+
+
 def reference_run(conditions: Conditions | None = None, params: ParameterSet | None = None,
-                  ramp: SlidingRamp | None = None):
+                  ramp: SlidingRamp | None = None, model_options: dict | None = None):
     """The ramp alone (no sine): the trajectory the small signal is measured against.
+
+    ``model_options``: structural options of the simulated model (as for ``simulate``).
 
     Returns
     -------
     analysis.simulation.SimulationResult
+
+    Raises
+    ------
+    RampNotFollowed
+        (a ValueError) the rod does not follow the ramp within ``RAMP_FOLLOW_TOL`` after ``t_skip``.
     """
     conditions, params, ramp = _prepare(conditions, params, ramp)
     res = simulate(RampWithSine(ramp.x_start, ramp.rate), t_end=ramp.duration, conditions=conditions,
-                   params=params, dt_out=ramp.dt_out, rtol=ramp.rtol, atol=ramp.atol, scenario="sliding ramp")
+                   params=params, dt_out=ramp.dt_out, rtol=ramp.rtol, atol=ramp.atol, scenario="sliding ramp",
+                   model_options=model_options)
     v = res["v"][res.t >= ramp.t_skip]
     if np.max(np.abs(v - ramp.rate)) > RAMP_FOLLOW_TOL * ramp.rate:
-        raise ValueError(f"rate = {ramp.rate:g} m/s is more than the rod follows at {conditions.temperature - 273.15:.4g} °C, "
+        raise RampNotFollowed(f"rate = {ramp.rate:g} m/s is more than the rod follows at {conditions.temperature - 273.15:.4g} °C, "
                          f"{conditions.supply_pressure / 1e6:g}/{conditions.return_pressure / 1e6:g} MPa: after t_skip it "
                          f"slides at {np.min(v):.3g}–{np.max(v):.3g} m/s (jet pipe up to "
                          f"{np.max(res['x_jp']) * 1e6:.0f} µm); valid: a rate the rod follows within "
@@ -365,3 +377,52 @@ def sliding_margins(conditions: Conditions | None = None, params: ParameterSet |
             "sliding": analyse(open_loop(conditions, params, regime="sliding")).to_dict(),
             "moving": analyse(ol).to_dict(),
             "moving_point": {k: op.signals[k] for k in keys}}
+
+
+def sliding_loops(conditions: Conditions | None = None, params: ParameterSet | None = None,
+                  model_options: dict | None = None, ramp: SlidingRamp | None = None, at: float = 0.5) -> dict:
+    """The sliding regime's loops as the margin report and ``ehsa bode --regime sliding`` use them.
+
+    The sliding (viscous-law) linearisation at the operating point of a sliding rod: the state of the
+    check's set-point ramp (default 50 mm/s = 2.5·v_Stribeck, :class:`SlidingRamp`) at the fraction ``at``
+    of its sliding part (:func:`moving_point_loops`) — the model that :func:`sliding_check` validates
+    against the nonlinear ramp-and-sine test (within 1 dB / 10° up to the phase crossover at 3–40 mV, 20
+    and 135 °C), where the centred one misses the closed loop near its peak by up to 1.3 dB / 11°.  Where
+    the rod does not follow the ramp (e.g. −40 °C: the jet pipe reaches its stop below 2 mm/s) there is no
+    sliding at that speed, and the centred sliding linearisation (rod centred, jet pipe at null) is
+    returned instead, with the reason.
+
+    Returns
+    -------
+    dict
+        ``closed`` (V_set → x_volt), ``open`` (err → V_F/B) StateSpace; ``point``: ``"moving"`` or
+        ``"centred"``; ``note``: None or why the centred point was used; ``rate``: the ramp speed [m/s];
+        ``moving_point``: x [m], v [m/s], x_jp [m], p1, p2 [Pa], t [s] of the moving point (None if centred);
+        ``op_closed``: the closed-loop OperatingPoint.
+    """
+    from .linearise import operating_point, regime_options
+    from .simulation import SimulationError
+    conditions, params, ramp = _prepare(conditions, params, ramp)
+    if not (math.isfinite(at) and 0 <= at <= 1):
+        raise ValueError(f"at = {at!r} is outside the valid range [0, 1]")
+    note = None
+    try:
+        reference = reference_run(conditions, params, ramp, model_options=model_options)
+    except RampNotFollowed as exc:
+        note = str(exc).split("; valid:")[0]
+    except SimulationError as exc:
+        note = f"the ramp run failed ({str(exc).splitlines()[0][:160]})"
+    if note is None:
+        t = ramp.t_skip + at * (ramp.duration - ramp.t_skip)
+        op_cl = trajectory_point(reference, t, "closed", "viscous")
+        cl = linearise(op_cl, "v_set", "x_volt", name="closed_loop")
+        ol = linearise(trajectory_point(reference, t, "open", "viscous"), "v_err_in", "v_fb", name="open_loop")
+        keys = ("x", "v", "x_jp", "v_err", "p1", "p2", "t")
+        return {"closed": cl, "open": ol, "point": "moving", "note": None, "rate": ramp.rate,
+                "moving_point": {k: op_cl.signals[k] for k in keys}, "op_closed": op_cl}
+    opts = regime_options("sliding", model_options)
+    op_cl = operating_point(conditions, params, drive="closed", model_options=opts)
+    cl = closed_loop(op=op_cl, regime="sliding")
+    ol = open_loop(op=operating_point(conditions, params, drive="open", model_options=opts), regime="sliding")
+    return {"closed": cl, "open": ol, "point": "centred", "note": note, "rate": ramp.rate, "moving_point": None,
+            "op_closed": op_cl}

@@ -10,7 +10,8 @@ loop: the margins are null and the bandwidth is that of x_jp/i_sv.
 
 ``--regime`` chooses what the linear method describes: ``rest`` (default, the
 exact linearisation at rest, pre-sliding seal), ``sliding`` (the seal acting only
-through its slope, as on a sliding rod) or ``describing`` (the describing-function
+through its slope, linearised at the state of a rod sliding on a 50 mm/s set-point
+ramp, as ``ehsa report margins``; centred where the rod cannot follow it) or ``describing`` (the describing-function
 response at the set amplitude ``--amplitude``: friction, spring cage, PI
 saturation and jet-pipe stop replaced by their describing functions frequency by
 frequency, ``analysis.describing``).  The JSON adds ``regime`` and ``amplitude``.
@@ -121,10 +122,30 @@ def _check_args(args):
 # ------------------------------------------------------------------------------------------------
 
 def linear_analysis(loop, cond, params, x_set=0.0, regime="rest"):
-    """(plotted StateSpace, margins dict) for ``loop`` at the operating point, in ``regime`` (rest/sliding)."""
+    """(plotted StateSpace, margins dict) for ``loop`` at the operating point, in ``regime`` (rest/sliding).
+
+    ``sliding`` with the position loop at ``x_set = 0``: the sliding linearisation at a sliding rod's state
+    (the 50 mm/s ramp's moving point, or centred where the rod cannot follow it; ``sliding_point`` says
+    which); with ``--x-set`` or the jet pipe, the sliding model at that equilibrium."""
     from analysis.linearise import closed_loop, jet_pipe, open_loop, operating_point, regime_options
     from analysis.margins import analyse
     opts = regime_options(regime)
+    if regime == "sliding" and loop != "jet-pipe" and x_set == 0:
+        # a sliding rod's operating point, as in `ehsa report margins` (analysis.sliding_check.sliding_loops)
+        from analysis.sliding_check import sliding_loops
+        s = sliding_loops(cond, params)
+        T, L = s["closed"], s["open"]
+        mT, mL = analyse(T, loop=False), analyse(L, loop=True)
+        d = mL.to_dict()
+        for k in ("bandwidth_hz", "bandwidth_first_hz", "bandwidth_crossings_hz", "resonance_peak_db",
+                  "resonance_hz", "peaks", "dc_gain"):
+            d[k] = mT.to_dict()[k]
+        d["poles"] = (mT if loop == "closed" else mL).poles
+        d["closed_loop_stable"] = mT.stable_poles
+        d["sliding_point"] = {"point": s["point"], "note": s["note"],
+                              "ramp_speed_m_per_s": s["rate"] if s["point"] == "moving" else None,
+                              "state": s["moving_point"]}
+        return (T if loop == "closed" else L), d, s["op_closed"]
     op_cl = operating_point(cond, params, x_set=x_set, drive="closed", model_options=opts)
     T = closed_loop(op=op_cl, regime=regime)
     mT = analyse(T, loop=False)
@@ -490,6 +511,14 @@ def _print_summary(r, loop, args):
         sat = dsc.get("saturated_from_hz")
         print(f"describing function: {dsc['n_points']} frequencies {dsc['f_min_hz']:g}–{dsc['f_max_hz']:g} Hz, "
               f"{dsc['n_not_converged']} not converged" + (f"; PI output saturates from {sat:.3g} Hz" if sat else ""))
+    sp = r.get("sliding_point")
+    if sp:
+        if sp["point"] == "moving":
+            st = sp["state"]
+            print(f"sliding point          rod at {st['x'] * 1e3:.2f} mm moving at {st['v'] * 1e3:.1f} mm/s, jet pipe "
+                  f"{st['x_jp'] * 1e6:.0f} µm (state of a {sp['ramp_speed_m_per_s'] * 1e3:g} mm/s set-point ramp)")
+        else:
+            print(f"sliding point          centred: {sp['note']}")
     poles = r.get("poles") or []
     if r.get("poles_note"):
         print(f"({r['poles_note']})")

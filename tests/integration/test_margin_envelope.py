@@ -21,9 +21,17 @@ def test_nominal_rows_are_the_direct_linearisations(quick_report):
     nom = {r["regime"]: r for r in quick_report["nominal"]}
     assert set(nom) == {"rest", "sliding"}
     cond = me.Corner(**me.NOMINAL).conditions()
-    for regime, opts in (("rest", {}), ("sliding", {"friction_law": "viscous"})):
-        m_ol = analyse(open_loop(op=operating_point(cond, None, drive="open", model_options=opts)))
-        m_cl = analyse(closed_loop(op=operating_point(cond, None, drive="closed", model_options=opts)), loop=False)
+    from analysis.sliding_check import SlidingRamp, moving_point_loops, reference_run
+    ramp = SlidingRamp()
+    cl_mov, ol_mov = moving_point_loops(reference_run(cond, None, ramp),
+                                        ramp.t_skip + 0.5 * (ramp.duration - ramp.t_skip))
+    opts = {}
+    for regime in ("rest", "sliding"):
+        if regime == "rest":
+            m_ol = analyse(open_loop(op=operating_point(cond, None, drive="open", model_options=opts)))
+            m_cl = analyse(closed_loop(op=operating_point(cond, None, drive="closed", model_options=opts)), loop=False)
+        else:   # the sliding rod's state on the check's 50 mm/s ramp (the validated moving point)
+            m_ol, m_cl = analyse(ol_mov), analyse(cl_mov, loop=False)
         r = nom[regime]
         assert r["phase_margin_deg"] == pytest.approx(m_ol.phase_margin_deg, rel=1e-9)
         assert r["gain_margin_db"] == pytest.approx(m_ol.gain_margin_db, rel=1e-9)
@@ -32,6 +40,16 @@ def test_nominal_rows_are_the_direct_linearisations(quick_report):
     # the rest figures documented in docs/linearisation.md (GM 6.0 dB, PM 56.6°)
     assert nom["rest"]["gain_margin_db"] == pytest.approx(6.0, abs=0.05)
     assert nom["rest"]["phase_margin_deg"] == pytest.approx(56.6, abs=0.1)
+    # the moving point's figures of docs/linearisation.md §8 (GM 5.31 dB, PM 48.9°; centred: 5.28 dB, 49.4°)
+    assert nom["sliding"]["sliding_point"] == "moving" and nom["sliding"]["sliding_speed_m_per_s"] == 0.05
+    assert nom["sliding"]["gain_margin_db"] == pytest.approx(5.31, abs=0.05)
+    assert nom["sliding"]["phase_margin_deg"] == pytest.approx(48.9, abs=0.3)
+    # at −40 °C the rod cannot slide at 50 mm/s: the centred sliding linearisation, with the reason
+    cold = [r for r in quick_report["rows"] if r["regime"] == "sliding" and r["temperature_c"] == -40.0]
+    assert cold and all(r["sliding_point"] == "centred" and "more than the rod follows" in r["sliding_note"]
+                        for r in cold)
+    md = me.to_markdown(quick_report)
+    assert "sliding (centred)" in md
     # sliding: no bristle spring/damper on the rod, less damping → smaller margins, a higher peak
     assert nom["sliding"]["phase_margin_deg"] < nom["rest"]["phase_margin_deg"] - 3
     assert nom["sliding"]["gain_margin_db"] < nom["rest"]["gain_margin_db"]

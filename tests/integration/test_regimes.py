@@ -194,7 +194,8 @@ def test_cli_bode_regimes(tmp_path, capsys):
         if regime == "rest":
             assert d["amplitude"] is None and d["gain_margin_db"] == pytest.approx(6.0, abs=0.05)
         elif regime == "sliding":
-            assert d["amplitude"] is None and d["phase_margin_deg"] == pytest.approx(49.4, abs=0.1)
+            # at the sliding rod's state on the 50 mm/s ramp (centred sliding model: 49.4°)
+            assert d["amplitude"] is None and d["phase_margin_deg"] == pytest.approx(48.87, abs=0.1)
         else:
             # DF at 0.2 V: GM 8.47 dB, PM 62.25° (nonlinear sweep: 8.43 dB, 61.9°; the fundamental-only DF
             # had 8.38 dB, 61.2°)

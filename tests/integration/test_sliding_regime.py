@@ -189,3 +189,32 @@ def test_the_check_detects_a_reversing_rod():
     # at the hot high-pressure corner the loop is livelier: 40 mV at 350 Hz reverses the rod (v_min < 0)
     r = sliding_check((350.0,), (0.04,), Conditions(temperature=408.15, supply_pressure=20e6, return_pressure=0.7e6))
     assert r["points"][0]["reverses"] and r["v_min"] < 0
+
+
+def test_the_report_sliding_model_is_the_validated_moving_point(check):
+    # `ehsa report margins` and `ehsa bode --regime sliding` use sliding_loops: the moving point of this very
+    # check, so its closed loop meets the target where the centred model does not (40 mV: 1.31 dB / 11.3°
+    # centred, strict xfail above) — same nonlinear data, same tolerance
+    from analysis.margins import frequency_response
+    from analysis.sliding_check import sliding_loops
+    s = sliding_loops()
+    assert s["point"] == "moving" and s["note"] is None and s["rate"] == 0.05
+    assert s["moving_point"]["v"] == pytest.approx(0.05, rel=2e-3)
+    for p in _points(check, 0.04):
+        w = np.array([2 * np.pi * p["f_hz"]])
+        for loop, G in (("closed", s["closed"]), ("open", s["open"])):
+            r = p[loop] / complex(frequency_response(G, w)[0])
+            db, deg = abs(20 * np.log10(abs(r))), abs(np.degrees(np.angle(r)))
+            assert db <= TOL_DB and deg <= TOL_DEG, (loop, p["f_hz"], db, deg)
+
+
+def test_the_report_sliding_model_falls_back_to_the_centred_point_where_the_rod_cannot_slide():
+    from analysis.linearise import open_loop
+    from analysis.margins import analyse
+    from analysis.sliding_check import sliding_loops
+    cold = Conditions(temperature=233.15)
+    s = sliding_loops(cold)
+    assert s["point"] == "centred" and s["moving_point"] is None
+    assert "more than the rod follows at -40 °C" in s["note"]
+    ref = analyse(open_loop(cold, None, regime="sliding"))
+    assert analyse(s["open"]).phase_margin_deg == pytest.approx(ref.phase_margin_deg, rel=1e-9)
