@@ -40,7 +40,9 @@ evaluated on their time waveforms over one period and Fourier-analysed):
 
 * the loop at ω carries complex quasi-linear gains: friction + cage (σ₀', σ₁' as above), the chain
   gain k_s (complex: a third harmonic in the error shifts the fundamental of the clipped output) and
-  the **receiver-flow DF** N_q1, N_q2, complex factors on the linear net chamber flows;
+  the **receiver-flow DF** N_q1, N_q2, complex factors on the jet-pipe deflection's part of the linear
+  net chamber flows (q_i = L_i + (N_qi − 1)·L_i,jp: the net flow itself vanishes in the quasi-static
+  limit, where a factor on it ran away);
 * at 3ω, 5ω, … Kω the same gains plus injections, each element's k-th harmonic less its gain times its
   input's k-th harmonic: at the PI output (through the set point), on the rod (a force), into each
   chamber (a flow).  At a solution the waveforms are consistent to harmonic K whatever the split;
@@ -52,8 +54,10 @@ evaluated on their time waveforms over one period and Fourier-analysed):
   chamber mean pressures are unknowns too, set by zero mean flow into each chamber over a period (at
   5 V the mean chamber pressure rises by ≈ 1 MPa);
 * the balance is an Anderson-accelerated fixed point on these descriptors (Powell's hybrid method as
-  the fallback).  At 5 V, 12 Hz it gives k_s = 0.245∠17.5° and N_q = 0.945, as measured in the sine
-  sweep's own signals (0.255∠18.2°, 0.951); the fundamental-only balance had 0.266∠0° and 1.
+  the fallback), the frequencies taken from the highest down, each started from the converged
+  descriptors of its higher neighbour (frequency continuation) and from the fundamental-only balance
+  where that fails.  At 5 V, 12 Hz it gives k_s = 0.245∠17.5°, as measured in the sine sweep's own
+  signals (0.255∠18.2°); the fundamental-only balance had 0.266∠0°.
 
 Not described: the end stops, the bulk modulus and the seal friction level at the shifted mean chamber
 pressure (linear at the centred point); the even harmonics (the waveforms are taken half-wave
@@ -984,7 +988,9 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
         bandwidth_upper_bound, bandwidth_f_min_hz (lowest frequency of the grid), margin_f_min_hz (the
         same: the crossovers are searched down to it), bandwidth_rel_f_min_hz (relative to the level at
         ``f_min``: the nonlinear campaign's definition), resonance_peak_db, resonance_hz, amplitude_v,
-        all_converged, not_converged_hz (sorted), n_frequencies (all grids); with ``return_response`` also
+        all_converged, not_converged_hz (sorted), n_frequencies (all grids), search_stopped_hz (the
+        frequency where the search below ``f_min`` stopped after ``DF_BELOW_MAX_FAILED`` balances in a row
+        did not converge with a crossover or the bandwidth still below it, else None); with ``return_response`` also
         ``response`` (the :func:`describing_response` dict on the ``points`` grid) and ``response_below``
         (the same on the frequencies added below ``f_min``, or None).
     """

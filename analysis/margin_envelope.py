@@ -400,6 +400,20 @@ def to_markdown(rep: dict, images=()) -> str:
     if rep["nominal"]:
         L += ["", "## Nominal corner (MIL-PRF-83282, 20 °C, 17 MPa / 0.3 MPa)", "", *_table(rep["nominal"])]
     L += ["", "## Every corner", "", *_table(rep["rows"])]
+    desc = [r for r in rep["rows"] if "error" not in r and r["regime"] == "describing"]
+    if desc:
+        nc = [r for r in desc if r.get("df_not_converged_hz")]
+        lo = [r["df_f_min_hz"] for r in desc if r.get("df_f_min_hz") is not None]
+        L += ["", "## Describing function: convergence", "",
+              "Crossovers and bandwidth are searched below 1 Hz where the open loop is below 0 dB or the closed loop "
+              "below −3 dB there" + (f" (down to {min(lo):.3g} Hz in this report)" if lo else "") + "; a "
+              "frequency whose harmonic balance did not converge is left out of every figure and listed here."]
+        if nc:
+            L += ["", "| corner | amplitude | not converged at [Hz] |", "|---|---:|---|"]
+            L += [f"| {r['label']} | {r['amplitude_v']:g} V | "
+                  f"{', '.join(f'{x:.3g}' for x in r['df_not_converged_hz'])} |" for r in nc]
+        else:
+            L += ["", f"Every harmonic balance converged ({len(desc)} describing rows)."]
     failed = [r for r in rep["rows"] if "error" in r]
     if failed:
         L += ["", "## Failed evaluations", "", "| corner | regime | error |", "|---|---|---|"]

@@ -125,8 +125,10 @@ def test_non_converged_balances_are_left_out_and_listed(monkeypatch):
     "−0.47 / −1.00 / −1.39 / −1.14 dB at 1 / 2 / 4 / 8 / 16 Hz (phase within 1.4°), closed loop −0.20 … −1.01 dB. "
     "The rod is rate-limited near stall (the jet pipes on their stops, the 100 N spring preload and the seal "
     "against ≈ 170 N) and its motion is not sinusoidal (5 V, 1 Hz: velocity peaks of 10.4 mm/s on a 1.28 mm/s "
-    "fundamental; the static spring's fundamental leads the rod's by 22°), which the harmonic balance to the "
-    "7th harmonic does not follow — a lead, not proven"))
+    "fundamental; the static spring's fundamental leads the rod's by 22°). Measured: the balance does not "
+    "converge in its harmonic count (DF − sweep, in-loop OL at 4 / 8 Hz: K = 1: +7.5 / +8.8 dB, K = 7: +1.0 / "
+    "+1.4, K = 11: +1.9 / +0.7, K = 15: +1.4 / +0.6), the sine test is settled (40 periods skipped: within "
+    "0.02 dB) but not periodic at 8 Hz (period-to-period change 1e-3); the missing element is not identified"))
 def test_cold_df_at_half_a_volt_matches_the_sine_up_to_16_hz():
     fs = [4.0, 8.0, 16.0]
     r = describing_response(np.array(fs), 0.5, COLD)
