@@ -990,7 +990,10 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
         ``f_min``: the nonlinear campaign's definition), resonance_peak_db, resonance_hz, amplitude_v,
         all_converged, not_converged_hz (sorted), n_frequencies (all grids), search_stopped_hz (the
         frequency where the search below ``f_min`` stopped after ``DF_BELOW_MAX_FAILED`` balances in a row
-        did not converge with a crossover or the bandwidth still below it, else None); with ``return_response`` also
+        did not converge with a crossover or the bandwidth still below it, else None), pi_corner_hz
+        (K_i/(2π·K_p)) and crossover_below_pi_corner (the gain crossover lies below it, where the
+        anti-windup, which the DF does not describe, acts: the margin is outside the DF's validity); with
+        ``return_response`` also
         ``response`` (the :func:`describing_response` dict on the ``points`` grid) and ``response_below``
         (the same on the frequencies added below ``f_min``, or None).
     """
@@ -1044,6 +1047,12 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
         out["resonance_peak_db"], out["resonance_hz"] = float(mag[k]), float(f[k])
     else:
         out["resonance_peak_db"] = out["resonance_hz"] = None
+    # the conditional integration of the anti-windup is not described: its effect on the fundamental is small
+    # above the PI corner K_i/(2π·K_p) (0.006 Hz for the thesis design), not below it
+    P = lp.op.params
+    out["pi_corner_hz"] = float(P["K_i"] / (2 * math.pi * P["K_p"])) if P["K_p"] > 0 else None
+    out["crossover_below_pi_corner"] = bool(out["pi_corner_hz"] is not None and out["gain_crossover_hz"] is not None
+                                            and out["gain_crossover_hz"] < out["pi_corner_hz"])
     out["amplitude_v"] = r["amplitude_v"]
     out["all_converged"] = bool(np.all(conv))
     out["not_converged_hz"] = [float(x) for x in np.sort(F[~conv])]

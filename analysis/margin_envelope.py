@@ -145,6 +145,7 @@ def _describing_row(corner: Corner, amplitude_v: float, params, model_options) -
     row["df_converged"] = d.get("all_converged")                # the harmonic balance at every frequency
     row["df_not_converged_hz"] = d.get("not_converged_hz")        # left out of the figures, listed
     row["df_f_min_hz"] = d.get("margin_f_min_hz")                 # crossovers searched down to it
+    row["df_crossover_below_pi_corner"] = d.get("crossover_below_pi_corner")   # outside the DF's validity
     return row
 
 
@@ -414,6 +415,12 @@ def to_markdown(rep: dict, images=()) -> str:
                   f"{', '.join(f'{x:.3g}' for x in r['df_not_converged_hz'])} |" for r in nc]
         else:
             L += ["", f"Every harmonic balance converged ({len(desc)} describing rows)."]
+        low = [r for r in desc if r.get("df_crossover_below_pi_corner")]
+        if low:
+            L += ["", "Gain crossover below the PI corner K_i/(2π·K_p), where the anti-windup (not described by the "
+                  "DF) acts — these margins are outside the DF's validity:", ""]
+            L += [f"* {r['label']}, {r['amplitude_v']:g} V: crossover {r['gain_crossover_hz']:.3g} Hz, "
+                  f"PM {_fmt(r['phase_margin_deg'])}°" for r in low]
     failed = [r for r in rep["rows"] if "error" in r]
     if failed:
         L += ["", "## Failed evaluations", "", "| corner | regime | error |", "|---|---|---|"]

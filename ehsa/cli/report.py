@@ -232,7 +232,9 @@ def run(args) -> int:
               f"{(d['where'] or {}).get('label', '—')}: {_pf(d['pass'])}")
     for key in ("bandwidth_hz", "resonance_peak_db"):
         d = rep["worst"][key]
-        print(f"  worst {d['label']} {_fmt(d['value'], '.2f')} {d['unit']} at {(d['where'] or {}).get('label', '—')}")
+        small = d["value"] is not None and abs(d["value"]) < 1       # e.g. a cold describing bandwidth
+        print(f"  worst {d['label']} {_fmt(d['value'], '.3g' if small else '.2f')} {d['unit']} at "
+              f"{(d['where'] or {}).get('label', '—')}")
     for r in rep["nominal"]:
         if "error" not in r:
             print(f"  nominal {me._regime_label(r):<17} PM {_fmt(r['phase_margin_deg'])}°  GM {_fmt(r['gain_margin_db'])} dB"

@@ -72,6 +72,8 @@ def test_df_gain_crossover_is_found_below_f_min(cold_margins):
     assert d["phase_margin_deg"] == pytest.approx(161.1, abs=1.0)
     assert d["margin_f_min_hz"] < d["gain_crossover_hz"]
     assert d["all_converged"] and d["not_converged_hz"] == [] and d["search_stopped_hz"] is None
+    # above the PI corner K_i/(2π·K_p) = 0.0062 Hz, where the anti-windup (not described) would matter
+    assert d["pi_corner_hz"] == pytest.approx(0.00622, rel=1e-3) and not d["crossover_below_pi_corner"]
     # the oracle: the DF open loop at the reported crossover is 0 dB and its phase is PM − 180°
     r = describing_response(np.array([d["gain_crossover_hz"], 1.0]), 0.5, COLD, loop="open")
     assert r["mag_db"][0] == pytest.approx(0.0, abs=0.05)

@@ -101,3 +101,32 @@ def test_json_safe_is_strict_json():
     d = me.json_safe({"a": float("nan"), "b": (1, np.float64(2.5)), "c": [float("inf")], 3: np.int64(4)})
     assert json.loads(json.dumps(d, allow_nan=False)) == {"a": None, "b": [1, 2.5], "c": [None], "3": 4}
     assert math.isnan(float("nan"))
+
+
+def _rep(rows):
+    w = me.worst_cases(rows)
+    t = {k: {"target": tg, "worst": w[k]["value"], "where": w[k]["where"], "pass": me._passes(w[k]["value"], tg)}
+         for k, tg in (("phase_margin_deg", me.PM_TARGET_DEG), ("gain_margin_db", me.GM_TARGET_DB))}
+    return {"targets": t, "worst": w, "worst_by_regime": {"describing": w}, "nominal": [], "rows": rows,
+            "regimes": ["sliding", "describing"], "amplitudes_v": [0.5, 5.0], "n_corners": 2,
+            "n_evaluations": len(rows), "n_failed": 0, "elapsed_s": 1.0,
+            "factors": {"fluids": ["MIL-PRF-83282"], "temperatures_c": [-40.0, 20.0], "supply_mpa": [17.0],
+                        "return_mpa": [0.3, 0.7]}}
+
+
+def test_markdown_lists_df_convergence_and_the_centred_sliding_fallback():
+    rows = [_row(t=-40.0, regime="describing", amp=0.5, df_not_converged_hz=[0.0123, 0.0147], df_f_min_hz=0.0068,
+                 df_crossover_below_pi_corner=False),
+            _row(t=-40.0, pr=0.7, regime="describing", amp=5.0, df_not_converged_hz=[], df_f_min_hz=0.0018,
+                 df_crossover_below_pi_corner=True, gain_crossover_hz=0.002, phase_margin_deg=101.1),
+            _row(t=-40.0, regime="sliding", sliding_point="centred", sliding_note="the rod cannot follow"),
+            _row(t=20.0, regime="sliding", sliding_point="moving")]
+    for r in rows:
+        r.update(pm_pass=me._passes(r["phase_margin_deg"], 60.0), gm_pass=me._passes(r["gain_margin_db"], 8.0))
+    md = me.to_markdown(_rep(rows))
+    assert "## Describing function: convergence" in md and "down to 0.0018 Hz" in md
+    assert "| MIL-PRF-83282, -40 °C, 17/0.3 MPa | 0.5 V | 0.0123, 0.0147 |" in md
+    assert "* MIL-PRF-83282, -40 °C, 17/0.7 MPa, 5 V: crossover 0.002 Hz, PM 101.1°" in md
+    assert md.count("sliding (centred)") == 1          # the moving-point row is plain "sliding"
+    rows[0]["df_not_converged_hz"] = []
+    assert "Every harmonic balance converged (2 describing rows)." in me.to_markdown(_rep(rows))
