@@ -26,7 +26,8 @@ rod twice a period, so it does not test that regime.  This module drives the ful
   model at the ramp's state in the middle of the fit window (:func:`analysis.linearise.trajectory_point`):
   the rod off centre on the spring (preload plus K·x), moving at the ramp speed, the jet pipe deflected
   to carry the flow, the PI holding the error the ramp needs.  It is compared with the nonlinear
-  ratio, and so is the *centred* sliding linearisation the margin report uses.
+  ratio, and so is the *centred* sliding linearisation (rod centred, jet pipe at null).  The margin
+  report and `ehsa bode --regime sliding` use the moving point (:func:`sliding_loops`).
 
 The window is short: the stroke (±3.35 mm) holds only ≈ 60 ms of sliding at 50 mm/s on one side of the
 cage (crossing the centre would drag the rod through the cage's ±20 µm clearance and the 200 N preload
@@ -307,7 +308,7 @@ def sliding_check(freqs_hz, amplitudes_v, conditions: Conditions | None = None, 
 
     For each amplitude and frequency: the nonlinear ratio (:func:`sliding_response_point`), the
     sliding (viscous-law) linearisation at the ramp's state in the middle of that fit window
-    (``moving``), and the centred sliding linearisation of the margin report (``centred``); gaps are
+    (``moving``), and the centred sliding linearisation (``centred``; the margin report's fallback where the rod cannot slide); gaps are
     nonlinear/model in dB and degrees.
 
     Returns
