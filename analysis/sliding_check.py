@@ -308,8 +308,8 @@ def sliding_check(freqs_hz, amplitudes_v, conditions: Conditions | None = None, 
 
     For each amplitude and frequency: the nonlinear ratio (:func:`sliding_response_point`), the
     sliding (viscous-law) linearisation at the ramp's state in the middle of that fit window
-    (``moving``), and the centred sliding linearisation (``centred``; the margin report's fallback where the rod cannot slide); gaps are
-    nonlinear/model in dB and degrees.
+    (``moving``), and the centred sliding linearisation (``centred``; the margin report's fallback where
+    the rod cannot slide); gaps are nonlinear/model in dB and degrees.
 
     Returns
     -------
