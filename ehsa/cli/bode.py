@@ -180,10 +180,14 @@ def describing_analysis(loop, cond, params, amplitude, f_min, f_max):
     d = {k: None for k in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz")}
     d.update(describing_margins(amplitude, cond, params, f_min=lo, f_max=hi, return_response=True))
     r = d.pop("response")
+    d.pop("response_below", None)
     f = np.asarray(r["f_hz"])
+    nc = d.pop("not_converged_hz")                  # every grid, also the frequencies added below f_min
     d["describing"] = {"n_points": int(f.size), "f_min_hz": lo, "f_max_hz": hi,
-                       "n_not_converged": int(sum(1 for c in r["converged"] if not c)),
-                       "not_converged_hz": [float(fk) for fk, c in zip(f, r["converged"]) if not c],
+                       "n_frequencies": d.pop("n_frequencies"), "margin_f_min_hz": d.pop("margin_f_min_hz"),
+                       "search_stopped_hz": d.pop("search_stopped_hz"), "pi_corner_hz": d.pop("pi_corner_hz"),
+                       "crossover_below_pi_corner": d.pop("crossover_below_pi_corner"),
+                       "n_not_converged": len(nc), "not_converged_hz": nc,
                        "saturated_from_hz": next((float(fk) for fk, a in zip(f, r["amplitudes"])
                                                   if a["u_v"] > 10.0), None),
                        "bandwidth_upper_bound": d.pop("bandwidth_upper_bound"),
@@ -509,8 +513,15 @@ def _print_summary(r, loop, args):
     dsc = r.get("describing")
     if dsc:
         sat = dsc.get("saturated_from_hz")
-        print(f"describing function: {dsc['n_points']} frequencies {dsc['f_min_hz']:g}–{dsc['f_max_hz']:g} Hz, "
-              f"{dsc['n_not_converged']} not converged" + (f"; PI output saturates from {sat:.3g} Hz" if sat else ""))
+        below = dsc.get("margin_f_min_hz")
+        print(f"describing function: {dsc['n_points']} frequencies {dsc['f_min_hz']:g}–{dsc['f_max_hz']:g} Hz"
+              + (f" (searched down to {below:.3g} Hz: {dsc['n_frequencies']} in all)"
+                 if below is not None and below < dsc['f_min_hz'] else "")
+              + f", {dsc['n_not_converged']} not converged (left out)"
+              + (f"; PI output saturates from {sat:.3g} Hz" if sat else ""))
+        if dsc.get("crossover_below_pi_corner"):
+            print(f"  the gain crossover is below the PI corner ({dsc['pi_corner_hz']:.3g} Hz), where the anti-windup "
+                  f"(not described) acts: the margins are outside the describing function's validity")
     sp = r.get("sliding_point")
     if sp:
         if sp["point"] == "moving":
