@@ -289,16 +289,14 @@ def _misses(res) -> list:
                        f"its position oscillating by ±{rg['x_amplitude_first_third'] * 1e6:.2g} µm in the first ms "
                        f"and ±{rg['x_amplitude_last_third'] * 1e6:.2g} µm in the third (velocity ±"
                        f"{rg['v_amplitude_first_third']:.2g} → ±{rg['v_amplitude_last_third']:.2g} m/s; "
-                       f"`bench.speed.ringing`). Resolving it to the 0.1 µm bound takes ≈ 20 steps a period for "
-                       f"about 2 ms after each of the ≈ 200 events a second; a looser tolerance misses the bound "
-                       f"(see the work–precision table), a wider contact smoothing changes the answer (w_cage ×100: "
-                       f"14 µm, not allowed), and neither the per-state tolerances nor the BDF order help (measured: "
-                       f"no single state's atol ×100 changes the steps by more than 7 %; max_order 2 or 3 takes more "
-                       f"steps), nor the other IDAS options (issue 14, 1-s sine, CPU medians of 5: max_order 4 +24 % "
-                       f"steps, 1.08× the time; nonlin_conv_coeff 0.2 / 0.5 −2 % / +2 % steps, 1.02× / 1.16×; "
-                       f"suppress_algebraic +27 % steps, 1.67×; the sparse LU instead of QR, calc_ic off: ±2 %), nor "
-                       f"one IDAS start instead of twenty (−2.5 % steps). What would: damping in the collar–seat contact (a model change, "
-                       f"ehsa_sym/actuator.py, not done here), or accepting a looser rod bound for this scenario.")
+                       f"`bench.speed.ringing`).")
+        out += _sine_anatomy(c)
+        out.append("  Measured before (issue 14, 1-s sine, CPU medians of 5): max_order 4 +24 % steps, 1.08× the "
+                   "time; max_order 2 or 3: more steps; nonlin_conv_coeff 0.2 / 0.5 −2 % / +2 % steps, 1.02× / "
+                   "1.16×; suppress_algebraic +27 % steps, 1.67×; the sparse LU instead of QR, calc_ic off: ±2 %; one "
+                   "IDAS start instead of twenty −2.5 % steps. What would lower the steps: damping in the "
+                   "collar–seat contact or the oil columns (a model change, ehsa_sym, not done here), or a looser "
+                   "rod bound for this scenario.")
         sd = c.get("step_density", {})
         if sd.get("fraction_on_stop") is not None:
             out.append(f"  Step density (IDAS restarted every {sd['window_s'] * 1e3:g} ms): jet pipe on its stop "
@@ -346,6 +344,112 @@ def _misses(res) -> list:
                    "1e-5…1e-4 a period after the fixed skip (−40 °C, 5–30 Hz) no shorter run is as accurate.")
     if out:
         out = ["### Missed targets: by how much, and where the time goes", ""] + out + [""]
+    return out
+
+
+def _cheapest_at_bound(wp, bound=1e-7):
+    """For each solver of a work–precision case: its cheapest (CPU) tolerance with a rod error ≤ bound."""
+    out = {}
+    for label, pts in wp.get("curves", {}).items():
+        ok = [p for p in pts if "error_m" in p and p["error_m"] <= bound]
+        if ok:
+            best = min(ok, key=lambda p: p["wall"].get("cpu_median") or p["wall"]["median"])
+            out[label] = best
+    return out
+
+
+def _sine_anatomy(c) -> list:
+    """Why the 50 Hz sine takes its steps and what a step costs: the lines of the ``ringing`` diagnostics."""
+    rg = c.get("ringing", {})
+    sc = c.get("scenarios", {}).get("sine", {})
+    out = []
+    an = rg.get("step_anatomy", {})
+    if an.get("status") == "ok":
+        n = an["steps_counted"]
+        oc = an["order_counts"]
+        near = sum(b["steps"] for b in an["by_time_since_crossing"] if (b["to_ms"] or 1e9) <= 2.0)
+        far = [b for b in an["by_time_since_crossing"] if b["to_ms"] is None][0]
+        lim = an["limiting_state"][0]
+        out.append(
+            f"  Where the steps are (IDAS monitored step by step: the system's SUNDIALS IDAS in one-step mode on the "
+            f"same generated DAE, tolerances and step limit, {an['totals']['nsteps']} steps in 1 s against ours "
+            f"{sc.get('integrator_steps', '?')}; statistics from t = {an['statistics_from_s']:g} s): "
+            f"{an['steps_per_s']:.0f} steps a second, of orders 1–5 "
+            + " / ".join(f"{100 * oc[str(k)] / n:.0f}" if str(k) in oc else f"{100 * oc[k] / n:.0f}" for k in range(1, 6))
+            + f" %, median step {an['median_step_us']:.1f} µs = {an['steps_per_ringing_period_at_median_step']:.0f} "
+            f"steps a {an['ringing_hz_assumed'] / 1e3:.1f}-kHz period; {an['clearance_crossings_per_s']:.0f} clearance "
+            f"crossings and {an['velocity_sign_changes_per_s']:.0f} rod-velocity sign changes a second; "
+            f"{100 * near / n:.0f} % of the steps lie within 2 ms of a crossing, {100 * far['steps'] / n:.0f} % more "
+            f"than 5 ms after one (median step there {far['median_step_us']:.1f} µs; "
+            + (f"{100 * an['of_those_within_2ms_after_a_reversal'] / max(an['steps_over_5ms_after_a_crossing'], 1):.0f} "
+               f"% of them within 2 ms after one of the {an['reversals_per_s']:.0f} rod reversals a second: the "
+               f"reversals ring too" if "reversals_per_s" in an else "the reversals") + "). "
+            f"The state whose local error limits the step is the rod velocity `{lim['state']}` in "
+            f"{100 * lim['steps'] / n:.0f} % of the steps ({100 * lim['median_share_of_error_norm']:.0f} % of the "
+            f"error norm): its weight is rtol·|v| + atol_v, so the ringing velocity is followed to ≈ 1e-4 of the "
+            f"rod speed; the order is high (4–5 in {100 * (oc.get('4', oc.get(4, 0)) + oc.get('5', oc.get(5, 0))) / n:.0f} "
+            f"% of the steps, ≈ {an['steps_per_ringing_period_at_median_step']:.0f} steps a ringing period): the "
+            f"steps are set by the local error of a resolved oscillation, not by BDF's stability sector (a stability "
+            f"limit would show as drops to the A-stable orders 1–2 and longer steps).")
+    elif an.get("status"):
+        out.append(f"  Step-by-step IDAS monitor: {an['status']}.")
+    st = rg.get("state_tolerances", {})
+    if st.get("rows"):
+        base = st["rows"][0]
+        parts = []
+        for r in st["rows"][1:]:
+            ds = 100 * (r["sine"]["nsteps"] / base["sine"]["nsteps"] - 1)
+            parts.append(f"{r['variant']}: sine {ds:+.0f} % steps, rod error step / trapezoid / sine "
+                         f"{r['step']['error_m'] * 1e9:.0f} / {r['trapezoid']['error_m'] * 1e9:.0f} / "
+                         f"{r['sine']['error_m'] * 1e9:.0f} nm, stiction hold {r['stiction_hold']['error_m'] * 1e6:.2g} µm off")
+        out.append(f"  Per-state tolerances (atol of a state = atol × factor; bound 0.1 µm on every scenario and on "
+                   f"the SCAS-off stiction hold; default: sine {base['sine']['nsteps']} steps, "
+                   f"{base['sine']['error_m'] * 1e9:.0f} nm, hold {base['stiction_hold']['error_m'] * 1e9:.0f} nm): "
+                   + "; ".join(parts) + ". The velocity tolerance is what the stiction hold needs (any "
+                   "looser one lets a held rod creep by µm), and the pressures carry the rod's force: no per-state "
+                   "choice keeps every bound and saves steps.")
+    sw = rg.get("smoothing_widths", {})
+    if sw.get("rows"):
+        n0 = sw["nsteps_default"]
+        dn = [abs(r["nsteps"] / n0 - 1) for r in sw["rows"]]
+        worst = max(sw["rows"], key=lambda r: r["rod_change_m"])
+        out.append(f"  Smoothing widths halved and doubled ({', '.join(sorted({r['width'] for r in sw['rows']}))}): the "
+                   f"steps change by at most {100 * max(dn):.0f} %, so no width sets the step count; the rod "
+                   f"trajectory (at rtol {sw['tight_tol']:g}) changes by up to {worst['rod_change_m'] * 1e6:.2g} µm "
+                   f"({worst['width']} ×{worst['factor']:g}) — "
+                   + ", ".join(f"{r['width']} ×{r['factor']:g} {r['rod_change_m'] * 1e9:.3g} nm" for r in sw["rows"])
+                   + ": where a width moves the rod by more than the 0.1 µm bound the answer depends on it (a model "
+                     "question for ehsa_sym, reported, not changed here).")
+    wp = c.get("work_precision", {}).get("sine", {})
+    best = _cheapest_at_bound(wp)
+    if best:
+        win = wp.get("window_s", 0.2)
+        items = sorted(best.items(), key=lambda kv: kv[1]["wall"].get("cpu_median") or kv[1]["wall"]["median"])
+        out.append(f"  Cheapest run within the 0.1 µm bound over every tolerance and method measured (work–precision, "
+                   f"sine, {win:g}-s window, CPU): "
+                   + "; ".join(f"{k} at rtol {p['rtol']:g}: {_s(p['wall'].get('cpu_median') or p['wall']['median'])} "
+                               f"({_e(p['error_m'])})" for k, p in items)
+                   + f" — the best is {_s((items[0][1]['wall'].get('cpu_median') or items[0][1]['wall']['median']) / win)} "
+                     f"per simulated second against the ≤ 0.1 s target.")
+    pc = rg.get("per_step_cost", {})
+    if pc.get("status") == "ok":
+        floor = pc["functions_us_per_step"]
+        ok_rows = [r for r in st.get("rows", [])
+                   if all(r[k]["error_m"] <= 1e-7 for k in ("step", "trapezoid", "sine"))]
+        fewest = min([r["sine"]["nsteps"] for r in ok_rows] + [sc.get("integrator_steps") or 10 ** 9])
+        out.append(f"  The per-step floor: {pc['us_per_step']:.1f} µs of CPU a step (median of 5 warm 1-s runs); the "
+                   f"compiled residual takes {pc['residual_us']:.2f} µs ({pc['residual_operations']} operations, "
+                   f"parameter terms hoisted) × {pc['residuals_per_step']:.2f} a step and the exact Jacobian "
+                   f"{pc['jacobian_us']:.2f} µs × {pc['jacobians_per_step']:.3f} a step (timed alone in a C loop): "
+                   f"{floor:.2f} µs ({100 * floor / pc['us_per_step']:.0f} %); the other "
+                   f"{pc['rest_us_per_step']:.1f} µs are IDAS's BDF bookkeeping, its sparse QR solves and CasADi's "
+                   f"wrapper around every call (a perf profile of 8 warm 1-s sine runs, issue 14, whole process: compiled "
+                   f"functions with libm 37 %, CasADi's clock readings for its per-call timing statistics 15 %, IDAS "
+                   f"13 %, QR 11 %, CasADi's call wrapper and locks 12 %, Python and start-up 8 %; CasADi times every "
+                   f"residual and Jacobian call and offers no option to stop it). Even at the floor of the functions alone, the fewest steps measured "
+                   f"for a 1-s sine within the bound on all three scenarios ({fewest}, any tolerance set above, the "
+                   f"stiction hold set aside) cost {fewest * floor * 1e-6:.3f} s of CPU: the "
+                   f"≤ 0.1 target cannot be met by making steps cheaper while the ringing is resolved.")
     return out
 
 

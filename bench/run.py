@@ -262,7 +262,7 @@ def run(mode="quick", out_dir=HERE, only=None, merge=False) -> dict:
     step("work_precision", lambda: {n: SP.work_precision(n, w, cfg["wp_tols"], log=_log)
                                     for n, w in cfg["wp_scenarios"]})
     step("cli_cold", lambda: SP.cli_cold(cfg["cli_rounds"]))
-    step("ringing", SP.ringing)
+    step("ringing", lambda: SP.ringing(diagnostics=(mode == "full"), log=_log))
     if cfg["campaign"]:
         step("campaign", lambda: SP.campaign(log=_log))
         step("campaign_accuracy", lambda: SP.campaign_accuracy(log=_log))

@@ -256,7 +256,9 @@ def work_precision(name, t_end=None, tols=WP_TOLS, methods=("BDF", "LSODA"), rou
     ref = C.reference(setup, t_end, DT)
     ode = CasadiOde(setup)
     curves = {"ours (simulate, IDAS)": [], **{f"scipy {m} (CasADi RHS + exact Jacobian)": [] for m in methods}}
-    for rt in tols:
+    # ours also between 1e-4 and 1e-3, where the 0.1 µm bound is crossed (cheap runs)
+    ours_tols = sorted(set(tols) | ({2e-4, 3e-4, 5e-4} if min(tols) <= 1e-4 <= max(tols) else set()))
+    for rt in ours_tols:
         run = _ours_run(sig, t_end, rt, rt / 10)
         run()
         ser = interleave({"o": run}, rounds)["o"]
@@ -569,7 +571,7 @@ def campaign_accuracy(cases=((5.0, 20.0), (5.0, -40.0), (5.0, 130.0)), every=1, 
     return out
 
 
-def ringing(name="sine", t_end=0.106, dt=1e-6, window=3e-3) -> dict:
+def ringing(name="sine", t_end=0.106, dt=1e-6, window=3e-3, diagnostics=True, log=None) -> dict:
     """Diagnosis of the sine's step count: the rod's ringing after each collar–seat contact.
 
     One tight run (rtol = atol = 1e-8) with a 1 µs output grid; after the last crossing of the cage
@@ -600,4 +602,190 @@ def ringing(name="sine", t_end=0.106, dt=1e-6, window=3e-3) -> dict:
     out["note"] = ("an oscillation of the rod on the oil columns excited by the seat contact (a 100 N preload "
                    "taken up over ≈ 1 µm) and by each reversal; IDAS must resolve it (≈ 20 steps a period at "
                    "rtol 1e-4) wherever its position amplitude exceeds the 0.1 µm accuracy bound")
+    if diagnostics:           # why the sine takes its steps, and what each costs (issue 14)
+        from . import idas_monitor
+        log = log or (lambda *a: None)
+        for key, fn in (("step_anatomy", lambda: idas_monitor.sine_step_anatomy(ring_hz=out.get("frequency_hz"))),
+                        ("per_step_cost", lambda: per_step_cost(name)),
+                        ("state_tolerances", lambda: state_tolerance_study(log=log)),
+                        ("smoothing_widths", lambda: smoothing_width_check(name))):
+            try:
+                out[key] = fn()
+            except Exception as exc:  # noqa: BLE001 - one diagnostic failing must not lose the others
+                out[key] = {"status": f"failed: {type(exc).__name__}: {exc}"[:400]}
     return out
+
+
+STATE_TOL_VARIANTS = (
+    ("simulate() default: v, v_load ×0.1", {"v": 0.1, "v_load": 0.1}),
+    ("v, v_load ×1", {"v": 1.0, "v_load": 1.0}),
+    ("v, v_load ×10", {"v": 10.0, "v_load": 10.0}),
+    ("v, v_load ×100", {"v": 100.0, "v_load": 100.0}),
+    ("v, v_load ×1000", {"v": 1000.0, "v_load": 1000.0}),
+    ("v, v_load, v_jp, p1, p2 ×100", {"v": 100.0, "v_load": 100.0, "v_jp1": 100.0, "v_jp2": 100.0, "p1": 100.0,
+                                     "p2": 100.0}),
+)
+
+
+def state_tolerance_study(variants=STATE_TOL_VARIANTS, log=print) -> dict:
+    """Per-state absolute tolerances against the accuracy bounds (issue 14, item 2).
+
+    For each set of ``STATE_ATOL_FACTOR`` values (atol of a state = atol × factor, on the O(1)-scaled
+    states): IDAS steps and rod error against the 1e-10 reference on the three 1-s thesis scenarios, and
+    the SCAS-off stiction hold of tests/unit/test_chunks.py (opposed springs, 1-ms grid: the rod's position
+    over t > 0.6 s against its own 1e-10 reference).  Run on the interpreted integrator (steps and errors
+    are the same as compiled; no compile per variant), so no times are given.
+    """
+    from analysis.signals import Table
+    sc = C.scenarios()
+    hold_kw = dict(t_end=1.0, scas=S.ScasSchedule(((0.0, False),)), dt_out=1e-3, model_options={"springs": "opposed"})
+    hold_sig = Table((0.0,), (1.5e-3,))
+    old_env = os.environ.get("EHSA_COMPILE")
+    old_fac = dict(S.STATE_ATOL_FACTOR)
+    refs = {n: C.reference(C.Setup(sc[n]), 1.0, 1e-4, check=False) for n in sc}      # compiled, cached
+    hold_ref = S.simulate(hold_sig, rtol=C.REF_TOL, atol=C.REF_TOL, **hold_kw)["x"]
+    os.environ["EHSA_COMPILE"] = "0"
+
+    def fresh():
+        S._scaled_integrator.cache_clear()
+        S._integrator.cache_clear()
+
+    rows = []
+    try:
+        for label, fac in variants:
+            S.STATE_ATOL_FACTOR.clear()
+            S.STATE_ATOL_FACTOR.update(fac)
+            fresh()
+            row = {"variant": label, "factors": dict(fac)}
+            for n in sc:
+                r = C.Setup(sc[n]).simulate(1.0, 1e-4)
+                row[n] = {"nsteps": r.stats["nsteps"], "error_m": C._err(r["x"], refs[n]["x"])}
+            r = S.simulate(hold_sig, **hold_kw)
+            hold = r.t > 0.6
+            row["stiction_hold"] = {"nsteps": r.stats["nsteps"],
+                                    "error_m": float(np.max(np.abs(r["x"][hold] - hold_ref[hold])))}
+            log(f"    state tolerances {label}: sine {row['sine']['nsteps']} steps, "
+                f"{row['sine']['error_m']:.2e} m; hold {row['stiction_hold']['error_m']:.2e} m")
+            rows.append(row)
+    finally:
+        S.STATE_ATOL_FACTOR.clear()
+        S.STATE_ATOL_FACTOR.update(old_fac)
+        fresh()
+        if old_env is None:
+            os.environ.pop("EHSA_COMPILE", None)
+        else:
+            os.environ["EHSA_COMPILE"] = old_env
+    return {"rows": rows, "bound_m": 1e-7,
+            "note": "atol of a state = atol × factor (scaled states, atol 1e-5, rtol 1e-4); the rod error on the "
+                    "three scenarios against IDAS at 1e-10; the stiction hold: max |x − x_ref| over t > 0.6 s"}
+
+
+_LOOP_C = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "ehsa_cost.h"
+static double *vec(FILE *f) { int n; if (fscanf(f, "%d", &n) != 1) exit(2); double *a = malloc((n + 1) * sizeof(double));
+  for (int i = 0; i < n; i++) if (fscanf(f, "%lf", &a[i]) != 1) exit(2); return a; }
+int main(int argc, char **argv) {
+  FILE *f = fopen(argv[1], "r"); int n = atoi(argv[2]);
+  double *x = vec(f), *z = vec(f), *q = vec(f), *u = vec(f), *t = vec(f);
+  casadi_int a, r, i1, w1, i2, w2; ehsa_cost_res_work(&a, &r, &i1, &w1); ehsa_cost_jac_work(&a, &r, &i2, &w2);
+  double *w = malloc(((w1 > w2 ? w1 : w2) + 1) * sizeof(double)); casadi_int *iw = malloc((i1 + i2 + 1) * sizeof(casadi_int));
+  double o[1024]; const double *arg[5] = {x, z, q, u, t}; double *res[2] = {o, o + 512};
+  double best_r = 1e9, best_j = 1e9;
+  for (int rep = 0; rep < 7; rep++) {
+    clock_t c0 = clock(); for (int k = 0; k < n; k++) ehsa_cost_res(arg, res, iw, w, 0);
+    double tr = (double)(clock() - c0) / CLOCKS_PER_SEC / n; if (tr < best_r) best_r = tr;
+    c0 = clock(); for (int k = 0; k < n / 2; k++) ehsa_cost_jac(arg, res, iw, w, 0);
+    double tj = (double)(clock() - c0) / CLOCKS_PER_SEC / (n / 2); if (tj < best_j) best_j = tj;
+  }
+  printf("%.6e %.6e\n", best_r, best_j);
+  return 0;
+}
+"""
+
+
+def per_step_cost(name="sine", calls=100000) -> dict:
+    """The compiled residual and Jacobian of IDAS's DAE, timed alone, against IDAS's CPU a step.
+
+    The parameter-hoisted DAE that ``simulate()`` gives IDAS (residual: ODE and algebraic parts; Jacobian:
+    the sparse ∂/∂[x; z]) as CasADi-generated C, compiled with the same flags as the ``jit`` path and
+    called ``calls`` times in a plain C loop at a state half-way through a 0.2-s run (best of 7 rounds, CPU
+    time).  The calls a step come from the run's own IDAS statistics.  The rest of IDAS's CPU a step is
+    IDAS's BDF bookkeeping, the sparse QR solves, and CasADi's wrapper around every residual and Jacobian
+    call (argument set-up, a NaN check, and four clock readings for its timing statistics).  IDAS's CPU:
+    the median of 5 warm 1-s runs.
+    """
+    from analysis import compiled as CP
+    cc = CP.compiler()
+    if cc is None:
+        return {"status": "skipped: no C compiler"}
+    setup = C.Setup(C.scenarios()[name])
+    m = setup.model
+    q, g, ode, alg = S._hoisted_dae(m)
+    d = m.dae()
+    ins = [d["x"], d["z"], q, m.u, m.t]
+    res = ca.Function("ehsa_cost_res", ins, [ode, alg])
+    jac = ca.Function("ehsa_cost_jac", ins, [ca.jacobian(ca.vertcat(ode, alg), ca.vertcat(d["x"], d["z"]))])
+    qv = np.asarray(g(setup.pvec)).ravel()
+    u = setup.inputs(np.array([0.0]), 1e-9)[:, 0]
+    r = setup.simulate(0.2, 1e-4)
+    k = len(r.t) // 2
+    xk, zk = r.states[:, k] / m.state_scale, r.alg[:, k] / m.alg_scale
+    with tempfile.TemporaryDirectory(prefix="ehsa-cost-") as tmp:
+        tmp = Path(tmp)
+        cg = ca.CodeGenerator("ehsa_cost.c", {"with_header": True})
+        cg.add(res)
+        cg.add(jac)
+        cg.generate(str(tmp) + os.sep)
+        (tmp / "loop.c").write_text(_LOOP_C)
+        (tmp / "in.txt").write_text("\n".join(f"{len(a)} " + " ".join(repr(float(v)) for v in a)
+                                              for a in (xk, zk, qv, u, [float(r.t[k])])) + "\n")
+        from analysis.compiled import COMPILE_FLAGS
+        b = subprocess.run([cc, *COMPILE_FLAGS, "-o", str(tmp / "loop"), str(tmp / "loop.c"), str(tmp / "ehsa_cost.c"),
+                            f"-I{tmp}", "-lm"], capture_output=True, text=True)
+        if b.returncode != 0:
+            return {"status": f"skipped: the timing loop did not build ({b.stderr[-300:]})"}
+        p = subprocess.run([str(tmp / "loop"), str(tmp / "in.txt"), str(int(calls))], capture_output=True, text=True,
+                           timeout=300)
+        t_res, t_jac = (float(v) for v in p.stdout.split())
+    S.simulate(setup.signal, t_end=1.0)
+    cpus = []
+    for _ in range(5):
+        c0 = time.process_time()
+        run = S.simulate(setup.signal, t_end=1.0)
+        cpus.append(time.process_time() - c0)
+    cpu = float(np.median(cpus))
+    st = run.stats
+    n = max(st["nsteps"], 1)
+    out = {"status": "ok", "state_at_s": float(r.t[k]), "residual_us": t_res * 1e6, "jacobian_us": t_jac * 1e6,
+           "residual_operations": res.n_instructions(), "nsteps": st["nsteps"], "cpu_s": cpu,
+           "us_per_step": cpu / n * 1e6, "residuals_per_step": st["nfevals"] / n,
+           "jacobians_per_step": st["njevals"] / n}
+    out["functions_us_per_step"] = (out["residual_us"] * out["residuals_per_step"]
+                                    + out["jacobian_us"] * out["jacobians_per_step"])
+    out["rest_us_per_step"] = out["us_per_step"] - out["functions_us_per_step"]
+    return out
+
+
+SMOOTHING_WIDTHS = ("w_cage", "w_stop_jp", "w_lugre", "w_seal_dp", "w_es")
+
+
+def smoothing_width_check(name="sine", widths=SMOOTHING_WIDTHS, factors=(0.5, 2.0), tight=1e-8) -> dict:
+    """Does a smoothing width set the sine's step count or its answer?  Each width halved and doubled:
+    IDAS steps at simulate()'s defaults, and the change of the rod trajectory at rtol = atol = ``tight``
+    (max |Δx| on the 0.1 ms grid, 1-s run) against the registry value at the same tolerance."""
+    from ehsa_sym.parameters import ParameterSet, REGISTRY
+    sig = C.scenarios()[name]
+    base = S.simulate(sig, t_end=1.0)
+    base_t = S.simulate(sig, t_end=1.0, rtol=tight, atol=tight)
+    rows = []
+    for w in widths:
+        for f in factors:
+            P = ParameterSet().with_values(**{w: REGISTRY[w].value * f})
+            r = S.simulate(sig, t_end=1.0, params=P)
+            rt = S.simulate(sig, t_end=1.0, params=P, rtol=tight, atol=tight)
+            rows.append({"width": w, "factor": f, "value": REGISTRY[w].value * f, "unit": REGISTRY[w].unit,
+                         "nsteps": r.stats["nsteps"], "rod_change_m": float(np.max(np.abs(rt["x"] - base_t["x"])))})
+    return {"scenario": name, "nsteps_default": base.stats["nsteps"], "tight_tol": tight, "rows": rows}

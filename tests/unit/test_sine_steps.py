@@ -106,3 +106,32 @@ def test_a_run_with_other_parameters_uses_its_own_terms():
     c = S.simulate(sig, t_end=0.02)
     assert np.array_equal(a["x"], c["x"])
     assert np.max(np.abs(a["x"] - b["x"])) > 1e-6
+
+
+def test_the_cheapest_run_within_the_bound_is_read_from_the_work_precision_data():
+    from bench.report import _cheapest_at_bound
+    wp = {"curves": {"ours": [{"rtol": 1e-3, "error_m": 5e-7, "wall": {"median": 0.3, "cpu_median": 0.10}},
+                              {"rtol": 2e-4, "error_m": 4e-8, "wall": {"median": 0.4, "cpu_median": 0.12}},
+                              {"rtol": 1e-4, "error_m": 1e-8, "wall": {"median": 0.5, "cpu_median": 0.13}}],
+                     "scipy": [{"rtol": 1e-3, "failed": "x"}, {"rtol": 1e-4, "error_m": 2e-7, "wall": {"median": 2.0}}]}}
+    best = _cheapest_at_bound(wp)
+    assert best["ours"]["rtol"] == 2e-4            # the 1e-3 run is cheaper but misses the 0.1 µm bound
+    assert "scipy" not in best                     # no run of it within the bound
+
+
+@pytest.mark.skipif(__import__("bench.idas_monitor", fromlist=["available"]).available() is not None,
+                    reason="the IDAS step monitor needs libsundials-dev and a C compiler")
+def test_the_step_monitor_integrates_the_same_dae_as_simulate(tmp_path):
+    """The monitor (system SUNDIALS IDAS, one-step mode) and simulate() (CasADi's IDAS) on the first 50 ms
+    of the sine: two IDAS runs of the same DAE with the same tolerances agree on the rod (within the 0.1 µm
+    bound) and on the number of steps (within 10 %); every step has an order 1–5 and a positive size."""
+    from bench import idas_monitor as M
+    from bench.cases import scenarios
+    h = M.step_history("sine", t_end=0.05, workdir=tmp_path)
+    r = S.simulate(scenarios()["sine"], t_end=0.05)
+    assert abs(h["totals"]["nsteps"] / r.stats["nsteps"] - 1) < 0.10
+    assert set(np.unique(h["q"])) <= {1, 2, 3, 4, 5} and np.all(h["h"] > 0)
+    assert np.all(np.diff(h["t"]) > 0) and h["t"][-1] == pytest.approx(0.05, rel=1e-12)
+    x_at = np.interp(r.t[1:], h["t"], h["x"])
+    assert np.max(np.abs(x_at - r["x"][1:])) < 1e-7
+    assert np.ptp(r["x"]) > 1e-4                  # the rod really moves in the window
