@@ -59,7 +59,9 @@ class CasadiOde:
     def __init__(self, setup, compiled=True):
         from analysis import compiled as CC
         m = setup.model
-        nx, nz, npar, nu = m.x.numel(), m.z.numel(), m.p.numel(), m.u.numel()
+        # the same parameter-hoisted DAE as simulate() gives IDAS: parameter-only terms computed once
+        q, self.terms, ode_h, alg_h = S._hoisted_dae(m)
+        nx, nz, npar, nu = m.x.numel(), m.z.numel(), q.numel(), m.u.numel()
         jit = {}
         cc = CC.compiler() if (compiled and CC.compile_enabled()) else None
         if cc:
@@ -68,8 +70,8 @@ class CasadiOde:
         self.compiled = bool(cc)
         x, z, t = ca.SX.sym("x", nx), ca.SX.sym("z", nz), ca.SX.sym("t")
         pu = ca.SX.sym("pu", npar + nu)
-        sub = lambda e: ca.substitute([e], [m.x, m.z, m.p, m.u, m.t], [x, z, pu[:npar], pu[npar:], t])[0]
-        ode, alg = sub(m.ode), sub(m.alg)
+        sub = lambda e: ca.substitute([e], [m.x, m.z, q, m.u, m.t], [x, z, pu[:npar], pu[npar:], t])[0]
+        ode, alg = sub(ode_h), sub(alg_h)
         with CC._scratch_dir():
             g = ca.Function("ehsa_alg", [z, ca.vertcat(x, pu, t)], [alg], jit)
             fode = ca.Function("ehsa_ode", [x, z, pu, t], [ode], jit)
@@ -96,7 +98,8 @@ class CasadiOde:
         segs = st.signal.segments(t_end)
         starts = np.array([s.t_start for s in segs])
         Useg = st.inputs(starts, 0.0)                  # inputs of each segment (at its start)
-        PU = [np.concatenate([st.pvec, Useg[:, k]]) for k in range(len(segs))]
+        qv = np.asarray(self.terms(st.pvec), dtype=float).ravel()     # the hoisted parameter terms
+        PU = [np.concatenate([qv, Useg[:, k]]) for k in range(len(segs))]
         nx = len(st.x0)
         t_a, y_a = np.zeros(1), np.zeros(nx)
         pu_a = PU[0].copy()
@@ -220,8 +223,9 @@ def casadi_rhs_comparison(name, t_end=None, rounds=3, methods=("BDF", "LSODA", "
         rt, run, sm, e = chosen
         out[key] = {"api": f"scipy.integrate.solve_ivp(method='{meth}')", "rtol": rt, "atol": rt / 10,
                     "error_m": e, "equal_or_better_accuracy": bool(e <= err_ours), "tuning": tried,
-                    "rhs": ("CasADi: the model's ODE part and algebraic residual JIT-compiled, z by a CasADi "
-                            "Newton rootfinder in every call" if ode.compiled else "CasADi SX (no compiler)"),
+                    "rhs": ("CasADi: the model's ODE part and algebraic residual JIT-compiled (parameter terms "
+                            "hoisted, as ours), z by a CasADi Newton rootfinder in every call" if ode.compiled
+                            else "CasADi SX (no compiler)"),
                     "jacobian": "exact, CasADi AD through the rootfinder (jac=)" if meth != "RK45" else "none",
                     "startup_included": "no (functions built before timing; equilibrium given)"}
         runners[key] = run
