@@ -261,7 +261,7 @@ def work_precision(name, t_end=None, tols=WP_TOLS, methods=("BDF", "LSODA"), rou
     ode = CasadiOde(setup)
     curves = {"ours (simulate, IDAS)": [], **{f"scipy {m} (CasADi RHS + exact Jacobian)": [] for m in methods}}
     # ours also between 1e-4 and 1e-3, where the 0.1 µm bound is crossed (cheap runs)
-    ours_tols = sorted(set(tols) | ({2e-4, 3e-4, 5e-4} if min(tols) <= 1e-4 <= max(tols) else set()))
+    ours_tols = sorted(set(tols) | ({2e-4, 3e-4, 5e-4} if min(tols) <= 1e-4 <= max(tols) else set()), reverse=True)
     for rt in ours_tols:
         run = _ours_run(sig, t_end, rt, rt / 10)
         run()
