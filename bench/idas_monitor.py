@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from analysis import simulation as S
+from analysis.io import atomic_write_text
 
 from . import cases as C
 
@@ -93,7 +94,7 @@ def step_history(name="sine", t_end=1.0, rtol=C.OURS_RTOL, atol=C.OURS_ATOL, max
     tmp = Path(workdir or tempfile.mkdtemp(prefix="ehsa-idasmon-"))
     tmp.mkdir(parents=True, exist_ok=True)
     exe = _build(funcs, tmp)
-    (tmp / "data.txt").write_text(data)
+    atomic_write_text(tmp / "data.txt", data)
     out = tmp / "steps.bin"
     p = subprocess.run([str(exe), str(tmp / "data.txt"), repr(t_end), repr(rtol), repr(atol), repr(S.MAX_STEP),
                         str(max_order), str(out), str(ix), str(iv)], capture_output=True, text=True, timeout=600)

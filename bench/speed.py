@@ -743,8 +743,9 @@ def per_step_cost(name="sine", calls=100000) -> dict:
         cg.add(res)
         cg.add(jac)
         cg.generate(str(tmp) + os.sep)
-        (tmp / "loop.c").write_text(_LOOP_C)
-        (tmp / "in.txt").write_text("\n".join(f"{len(a)} " + " ".join(repr(float(v)) for v in a)
+        from analysis.io import atomic_write_text
+        atomic_write_text(tmp / "loop.c", _LOOP_C)
+        atomic_write_text(tmp / "in.txt", "\n".join(f"{len(a)} " + " ".join(repr(float(v)) for v in a)
                                               for a in (xk, zk, qv, u, [float(r.t[k])])) + "\n")
         from analysis.compiled import COMPILE_FLAGS
         b = subprocess.run([cc, *COMPILE_FLAGS, "-o", str(tmp / "loop"), str(tmp / "loop.c"), str(tmp / "ehsa_cost.c"),
