@@ -436,9 +436,21 @@ def _sine_anatomy(c) -> list:
     pc = rg.get("per_step_cost", {})
     if pc.get("status") == "ok":
         floor = pc["functions_us_per_step"]
-        ok_rows = [r for r in st.get("rows", [])
-                   if all(r[k]["error_m"] <= 1e-7 for k in ("step", "trapezoid", "sine"))]
-        fewest = min([r["sine"]["nsteps"] for r in ok_rows] + [sc.get("integrator_steps") or 10 ** 9])
+        rows = st.get("rows", [])
+        bounds = lambda r: all(r[k]["error_m"] <= 1e-7 for k in ("step", "trapezoid", "sine"))
+        kept = [r["sine"]["nsteps"] for r in rows if bounds(r) and r["stiction_hold"]["error_m"] <= 1e-7]
+        fewest_all = min(kept + [sc.get("integrator_steps") or 10 ** 9])
+        fewest_no_hold = min([r["sine"]["nsteps"] for r in rows if bounds(r)] + [fewest_all])
+        share = 100 * pc["rest_us_per_step"] / pc["us_per_step"]
+        tail = []
+        for label, n_st in (("with every bound kept, the stiction hold included", fewest_all),
+                            ("the stiction hold set aside", fewest_no_hold)):
+            cpu_floor = n_st * floor * 1e-6
+            verdict = ("above the ≤ 0.1 s target" if cpu_floor > 0.1 else
+                       "just within the target, but only if IDAS, its solves and CasADi's wrapper "
+                       f"(today {share:.0f} % of a step) cost nothing")
+            tail.append(f"{label}: {n_st} steps × {floor:.2f} µs = {cpu_floor:.3f} s of CPU a simulated second, "
+                        f"{verdict}")
         out.append(f"  The per-step floor: {pc['us_per_step']:.1f} µs of CPU a step (median of 5 warm 1-s runs); the "
                    f"compiled residual takes {pc['residual_us']:.2f} µs ({pc['residual_operations']} operations, "
                    f"parameter terms hoisted) × {pc['residuals_per_step']:.2f} a step and the exact Jacobian "
@@ -448,10 +460,9 @@ def _sine_anatomy(c) -> list:
                    f"wrapper around every call (a perf profile of 8 warm 1-s sine runs, issue 14, whole process: compiled "
                    f"functions with libm 37 %, CasADi's clock readings for its per-call timing statistics 15 %, IDAS "
                    f"13 %, QR 11 %, CasADi's call wrapper and locks 12 %, Python and start-up 8 %; CasADi times every "
-                   f"residual and Jacobian call and offers no option to stop it). Even at the floor of the functions alone, the fewest steps measured "
-                   f"for a 1-s sine within the bound on all three scenarios ({fewest}, any tolerance set above, the "
-                   f"stiction hold set aside) cost {fewest * floor * 1e-6:.3f} s of CPU: the "
-                   f"≤ 0.1 target cannot be met by making steps cheaper while the ringing is resolved.")
+                   f"residual and Jacobian call and offers no option to stop it). The fewest steps measured for a 1-s "
+                   f"sine at the functions' cost alone — " + "; ".join(tail) + ". Cheaper steps alone cannot reach "
+                   f"≤ 0.1 while the ringing is resolved to the bound.")
     return out
 
 
