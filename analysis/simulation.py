@@ -21,7 +21,7 @@ by CasADi's ``jit`` and cached on disk (``analysis.compiled``; ``EHSA_COMPILE=0`
 or a machine without a C compiler runs the same integrator interpreted).  The
 DAE that IDAS evaluates has its parameter-only terms hoisted out (``hoist_parameter_terms``:
 fluid properties, areas, gains, computed once per run instead of at every residual and Jacobian
-call; the same numbers, ≈ 12–17 % less CPU a step).  The named output signals are evaluated only
+call; the same numbers, ≈ 13 % less CPU on the sine).  The named output signals are evaluated only
 when asked for (``SimulationResult``).
 """
 from __future__ import annotations
