@@ -139,7 +139,7 @@ def readme_section(res) -> str:
                  "a model and tolerance on a machine pays the compilation, ≈ 5–10 s, later processes load it in "
                  "≈ 10 ms); the DAE given to IDAS has its parameter-only terms (fluid properties, areas, gains) "
                  "hoisted out and computed once per run instead of in every residual and Jacobian call (the same "
-                 "numbers, ≈ 12–17 % less CPU); signals "
+                 "numbers; ≈ 13 % less CPU on the 50 Hz sine, 4–17 % on the step and trapezoid); signals "
                  "are computed only when asked for; the default tolerances are rtol 1e-4 / atol 1e-5 (rod and "
                  "load velocities 10× tighter), which keep the rod within 0.1 µm of a 1e-10 reference on the "
                  "three thesis scenarios (a test). `ehsa simulate` draws its dashboard in a second process "
