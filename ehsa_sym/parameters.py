@@ -141,8 +141,11 @@ _REG: list[Parameter] = [
     _p("armature", "C_stop_jp", 3.7, "N·m·s/m", "contact damping of the jet-pipe travel stop (acts only on the stop)",
        "chosen: ζ = 0.5 of the armature on the stop, 2·0.5·sqrt(K_stop_jp·J_a); without it the armature rings "
        "at 32 kHz with ζ = 0.07 on the stop and IDAS needs ~20 µs steps (bench/results.md)", (0.0, 1e3)),
-    _p("armature", "w_stop_jp", 1e-6, "m", "smoothing width of the jet-pipe stop (1 % of the stroke)",
-       "chosen", (1e-8, 1e-5)),
+    _p("armature", "w_stop_jp", 2e-8, "m", "smoothing width of the jet-pipe stop contact (numerical)",
+       "chosen: ≈ 1 % of the stop's overtravel (< 2 µm at 16 mA), so that the stop force is K_stop_jp times the "
+       "penetration; the earlier 1 µm (1 % of the stroke, half the overtravel) set the answer: halving / doubling "
+       "it moved the rod of the 50 Hz sine by 1.3 / 4.1 µm, at 2e-8 m by ≤ 4 nm (tests/integration/test_widths.py)",
+       (1e-9, 1e-5)),
     # ---------------- supply line, solenoid valve, nozzle §2.3 ---------------------------------------------
     _p("supply", "A_va", 2e-6, "m^2", "solenoid valve full passage area", f"{_D}: A_va_max", (1e-8, 1e-4), "A_va_max"),
     _p("supply", "Cd_va", 0.7, "-", "solenoid valve discharge coefficient", "assumption (= Cd_orifice of §4.2)",

@@ -64,3 +64,21 @@ def test_friction_at_rest_is_the_bristle_spring_and_damper():
     A2 = np.asarray(s2.A)
     assert -A2[iv, ix] * m == pytest.approx(2 * P["sigma0"] + P["k_load"], rel=1e-6)
     assert -A2[iv, iv] * m == pytest.approx(2 * P["sigma1"] + P["b_visc"] + P["c_load"], rel=1e-6)
+
+
+def _sine_rod(params, t_end=0.06):
+    """Rod position of the thesis's 0.5 mm / 50 Hz sine (jet pipe on its stop most of the time) at tight
+    tolerances, so that the integrator's error is far below the width effect being measured."""
+    from analysis.signals import Sine
+    from analysis.simulation import simulate
+    return simulate(Sine(0.5e-3, 50.0), t_end=t_end, params=params, rtol=1e-8, atol=1e-8)["x"]
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_jet_pipe_stop_width_does_not_set_the_large_signal_answer(factor):
+    """Large signal: halving or doubling w_stop_jp moves the sine's rod by < 0.02 µm (with the former 1 µm
+    width: 0.5–1.8 µm within 0.3 s)."""
+    base = ParameterSet()
+    x0 = _sine_rod(base)
+    x1 = _sine_rod(base.with_values(w_stop_jp=factor * base["w_stop_jp"]))
+    assert np.max(np.abs(x1 - x0)) < 2e-8, np.max(np.abs(x1 - x0))
