@@ -29,7 +29,7 @@ The thesis skips a fixed 0.2 s.  The *fixed criterion* skips
 ``max(skip_periods/f, min_skip)`` (default 5 periods and at least 50 ms: the
 closed-loop modes that matter have time constants of a few ms to ≈ 0.2 s; the
 slowest, the PI integrator at ≈ 0.006 Hz, has a residue of ≈ 1 % and is
-absorbed by the trend terms of the fit) and then fits over
+a slow drift over the window, which the fit removes) and then fits over
 ``max(fit_periods, ceil(min_fit·f))`` whole periods (default 3 periods and at
 least 20 ms).  The jet-pipe mode, with no rod and no loop, uses 2 periods /
 5 ms for both (:func:`default_fit`); the open and jet-pipe modes use the fixed
@@ -38,22 +38,24 @@ criterion.
 Steady state of the closed mode (the campaign's criterion)
 -----------------------------------------------------------
 A closed-mode test is simulated in pieces (``_steady_state_run``): first the
-fit window's ``n_fit`` periods, then ``SETTLE_PIECE`` = 5 ms (at least one
+settled fit window's W periods, then ``SETTLE_PIECE`` = 5 ms (at least one
 period) at a time, each piece continuing from the last state.  After each
 piece the x_volt/V_set ratio R_j of every new single period is taken (a DFT of
 the period: exact for a periodic signal whatever its harmonics), and the first
-fit window [m, m + n_fit) whose estimated transient
-(:func:`transient_estimate`) is ≤ ``SETTLE_TOL`` = 1e-5 of |R| is taken:
-a geometric decay R_j = R_∞ + C·q^j is measured from the last three ratios
-ΔR_j/ΔR_{j−1} (agreeing to 25 %), and the decay still to come bounded by
+window [m, m + W) whose estimated transient (:func:`transient_estimate`) is
+≤ ``SETTLE_TOL`` = 1e-5 of |R| is taken: a geometric decay
+R_j = R_∞ + C·q^j is measured from the last three ratios ΔR_j/ΔR_{j−1}
+(agreeing to 25 %), and the decay still to come bounded by
 max|ΔR|/(1 − |q|); where the decay is not geometric (the period-to-period
-scatter, ≈ 5e-6 at −40 °C and high frequency) q = 0.5 is assumed.  The window keeps the fixed
-criterion's length n_fit and the same fit (the trend terms let a distorted
-output's harmonics leak into the fundamental by an amount that depends on the
-window's length, so a shorter window would change the answer, by up to 7e-3 at
-1 kHz).  If no window has settled by the fixed criterion's length, the fixed
-window [n_skip, n_skip + n_fit) is taken.  Each point records its
-``settle`` (criterion, periods skipped and simulated, the estimate).
+scatter, ≈ 5e-6 at −40 °C and high frequency) q = 0.5 is assumed.  The settled
+window has W = max(2 periods, ⌈5 ms·f⌉) (:func:`settled_window`): the closed
+mode's fit (below) is exact over any number of whole periods of a periodic
+response, so it need not be the fixed criterion's window; 2 periods average the
+start of the window with the period after it, and at high frequency ⌈5 ms·f⌉
+periods (5 at 1 kHz) average the integrator's period-to-period scatter.  If no
+window has settled by the fixed criterion's length, the fixed window
+[n_skip, n_skip + n_fit) is taken.  Each point records its ``settle``
+(criterion, periods skipped and simulated, the estimate, IDAS steps).
 
 The tolerance is tied to what is delivered against a tight reference (IDAS
 rtol 1e-8, skip max(10 periods, 0.15 s), the same fit; bench
@@ -83,9 +85,19 @@ level: the mean rod, load and feedback positions of an orbit keep a history
 earlier orbits move the rod less, stays closer to a start from rest
 (ascending, −40 °C lost accuracy at 170–350 Hz: 2e-5 against 6e-6).
 
-The fit is a least-squares fit of ``a·cos + b·sin + c + d·t`` on a grid of
-``points_per_period`` (default 40, ≥ 20) samples per period, so a slow drift
-does not leak into the fundamental.  A piecewise-constant (sample-and-hold)
+Fit.  The closed mode's fundamentals (V_set, x_volt, err, V_F/B) are taken by
+:func:`fundamental_dft`: a plain DFT over the window's whole periods of
+``points_per_period`` (default 40, ≥ 20) samples each, after removing the
+straight line through the window's first and last samples — exact for a
+periodic response plus a constant and a linear drift (the slow integrator
+mode), whatever its harmonics and the window's length.  Until issue 14 (round 3)
+the closed mode used the least-squares fit of ``a·cos + b·sin + c + d·t``; its
+trend column is not orthogonal to the harmonics' sine terms over whole periods,
+so a distorted output's harmonics leak into the fundamental by an amount that
+falls as the window's length squared (measured: 2.4e-3 at 41 Hz over the
+3-period window of the tight reference); each closed-mode point still records
+that fit's ratio as ``cl_trend_fit`` for comparison.  The open and jet-pipe
+modes (fixed windows) keep the least-squares fit.  A piecewise-constant (sample-and-hold)
 drive input of the ``"open"``/``"jet-pipe"`` modes is Fourier-integrated
 exactly as a staircase, so its half-sample delay is accounted for (and so is
 the one-sample advance with which ``simulate`` currently applies such inputs:
@@ -136,7 +148,7 @@ __all__ = ["FitSettings", "Case", "response_point", "frequency_response", "thesi
            "input_advance", "MODES"]
 
 MODES = ("closed", "open", "jet-pipe")
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 JET_PIPE_MIN_POINTS = 200
 
 
@@ -197,6 +209,31 @@ def _fit_smooth(t, y, w):
     return Y, dist
 
 
+def fundamental_dft(t, y, w, k0, k1):
+    """Complex fundamental Y of y over the whole periods of samples [k0, k1) by a plain DFT, the straight
+    line through y[k0] and y[k1] removed first; returns (Y, relative residual RMS).
+
+    For y = p(t) + c + d·t with p periodic (any harmonics below half the sampling rate) the line's
+    slope (y[k1] − y[k0])/(t[k1] − t[k0]) is exactly d, so Y is exactly the fundamental of p whatever
+    the number of periods (y ≈ Re(Y·e^{jωt}), the convention of :func:`_fit_smooth`).  A least-squares
+    trend column is not orthogonal to the harmonics' sine terms over whole periods, so with it a
+    distorted output's harmonics leak into the fundamental by an amount falling as the window's length
+    squared (module docstring, "Fit").  Needs the sample at k1 (the end of the last period).
+    """
+    k0, k1 = int(k0), int(k1)
+    if k1 >= len(t) or k1 <= k0:
+        raise ValueError(f"DFT window [{k0}, {k1}] needs samples up to {k1}; there are {len(t)}")
+    tt = np.asarray(t[k0:k1], float)
+    slope = (float(y[k1]) - float(y[k0])) / (float(t[k1]) - float(t[k0]))
+    yy = np.asarray(y[k0:k1], float) - slope * (tt - float(t[k0]))
+    e = np.exp(-1j * w * tt)
+    Y = complex(2.0 / yy.size * np.dot(yy, e))
+    resid = yy - np.mean(yy) - np.real(Y * np.conj(e))
+    fund_rms = abs(Y) / math.sqrt(2)
+    dist = float(np.sqrt(np.mean(resid ** 2)) / fund_rms) if fund_rms > 0 else math.inf
+    return Y, dist
+
+
 @functools.lru_cache(maxsize=1)
 def input_advance() -> int:
     """How ``simulate`` holds a non-set-point drive input: 0 if the value sampled at t_k acts on
@@ -250,13 +287,41 @@ SETTLE_Q_DEFAULT = 0.5
 SETTLE_GEOMETRIC_AGREEMENT = 0.25
 #: Each continuation of an unsettled run adds this much simulated time [s] (at least one period).
 SETTLE_PIECE = 0.005
+#: The settled fit window: max(SETTLE_FIT_PERIODS, ceil(SETTLE_MIN_FIT·f)) whole periods (the DFT fit is
+#: exact over any number of whole periods of a periodic response; more periods average the integrator's
+#: period-to-period scatter at high frequency).
+SETTLE_FIT_PERIODS = 2
+SETTLE_MIN_FIT = 0.005
+#: The closed mode's fundamental: "dft" (:func:`fundamental_dft`), or "trend" (the least-squares
+#: a·cos + b·sin + c + d·t of :func:`_fit_smooth`, the fit before issue 14 round 3, for comparisons).
+CLOSED_FIT = "dft"
+#: How a continuation chain starts its next test (:func:`predicted_start`): "previous" (the last test's
+#: final state) or "secant" (extrapolated through the last two where both settled; measured on three
+#: cases: 3–4 % fewer IDAS steps, the accuracy mixed — bench ``campaign_accuracy`` — so not the default).
+CHAIN_PREDICTOR = "previous"
+#: The cap of a continued test (one started from a chain's predicted state): skip
+#: max(periods, seconds) instead of the fixed criterion's; None keeps the fixed criterion's.
+CONTINUED_SKIP = None
+
+
+def settled_window(f, n_fit=None) -> int:
+    """Periods in the settled fit window at ``f`` [Hz]: max(SETTLE_FIT_PERIODS, ceil(SETTLE_MIN_FIT·f)).
+
+    ``SETTLE_FIT_PERIODS = None`` (the criterion before issue 14 round 3, for comparisons) keeps the
+    fixed criterion's window ``n_fit``."""
+    if SETTLE_FIT_PERIODS is None:
+        if n_fit is None:
+            raise ValueError("settled_window: SETTLE_FIT_PERIODS is None, so n_fit (the fixed window) is needed")
+        return int(n_fit)
+    return max(int(SETTLE_FIT_PERIODS), int(math.ceil(SETTLE_MIN_FIT * float(f) - 1e-9)))
 
 
 def criterion_settings() -> dict:
     """The constants of the steady-state criterion (part of every cache key)."""
     return {"tol": SETTLE_TOL, "min_periods": SETTLE_MIN_PERIODS,
             "q_default": SETTLE_Q_DEFAULT, "geometric_agreement": SETTLE_GEOMETRIC_AGREEMENT,
-            "piece_s": SETTLE_PIECE}
+            "piece_s": SETTLE_PIECE, "fit_periods": SETTLE_FIT_PERIODS, "min_fit_s": SETTLE_MIN_FIT,
+            "closed_fit": CLOSED_FIT, "chain_predictor": CHAIN_PREDICTOR, "continued_skip": CONTINUED_SKIP}
 
 
 class _Joined:
@@ -355,21 +420,21 @@ def _steps(res) -> int:
     return int((getattr(res, "stats", None) or {}).get("nsteps", 0))
 
 
-def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None):
+def _steady_state_run(run, initial, w, N, n_skip, n_fit, f, tol=None, window=None):
     """The closed-mode sine run to its steady state; returns (result, first period, periods, record).
 
     The run is simulated in pieces (each continuing from the last state): first
-    ``SETTLE_MIN_PERIODS + n_fit`` periods, then pieces of ``SETTLE_PIECE`` (at least one period).
+    ``SETTLE_MIN_PERIODS + window`` periods, then pieces of ``SETTLE_PIECE`` (at least one period).
     After each piece the x_volt/V_set ratio of every new single period is taken (:func:`_period_ratios`),
-    and the first fit window [m, m + n_fit) whose :func:`transient_estimate` is ≤ ``tol`` (default
-    ``SETTLE_TOL``) is taken (the fit window keeps its length: with the trend terms of the fit, the
-    harmonics of a distorted output leak into the fundamental by an amount that depends on the
-    window's length).  If none has settled by ``n_skip + n_fit`` periods — the fixed criterion's
-    length — the fixed window [n_skip, n_skip + n_fit) is taken (the fixed criterion's result).  A
-    negative ``tol`` turns the detection off (fixed criterion only).
+    and the first fit window [m, m + window) whose :func:`transient_estimate` is ≤ ``tol`` (default
+    ``SETTLE_TOL``) is taken; ``window`` defaults to :func:`settled_window` (the DFT fit is exact over
+    any number of whole periods, so the settled window need not be the fixed criterion's).  If none
+    has settled by ``n_skip + n_fit`` periods — the fixed criterion's length — the fixed window
+    [n_skip, n_skip + n_fit) is taken (the fixed criterion's result).  A negative ``tol`` turns the
+    detection off (fixed criterion only).
     """
     tol = SETTLE_TOL if tol is None else tol
-    W = int(n_fit)
+    W = settled_window(f, n_fit) if window is None else int(window)
     cap = n_skip + n_fit
     m_min = max(0 if W >= 2 else 1, int(SETTLE_MIN_PERIODS))     # a one-period window needs the period before
     if tol < 0 or m_min + W >= cap:
@@ -467,6 +532,8 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
             initial = _linear_start(op, "x_set_c0", a / G, w)   # ∂f/∂c0 = ∂f/∂x_set
         if initial_state is not None:
             initial, start = initial_state, "continued"
+            if CONTINUED_SKIP is not None:
+                n_skip = int(math.ceil(max(CONTINUED_SKIP[0] / f, CONTINUED_SKIP[1]) * f - 1e-9))
         res, n_skip, n_fit, settle = _steady_state_run(
             lambda periods, init: simulate(Sine(a / G, f), t_end=periods / f, conditions=conditions, params=params,
                                            dt_out=dt, rtol=fit.rtol, atol=fit.atol, model_options=model_options,
@@ -503,12 +570,19 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
         return _fit_smooth(tw, res[name][k0:k1], w)
 
     if mode == "closed":
-        Vs, _ = fund("v_set")
-        Xv, d_cl = fund("x_volt")
-        E, _ = fund("v_err")
-        Fb, d_ol = fund("v_fb")
+        def dft(name):
+            if CLOSED_FIT == "trend":
+                return fund(name)
+            return fundamental_dft(t, res[name], w, k0, k1)
+        Vs, _ = dft("v_set")
+        Xv, d_cl = dft("x_volt")
+        E, _ = dft("v_err")
+        Fb, d_ol = dft("v_fb")
         out["cl"] = [(Xv / Vs).real, (Xv / Vs).imag]
         out["ol"] = [(Fb / E).real, (Fb / E).imag]
+        # the previous fit (a·cos + b·sin + c + d·t, least squares) over the same window, for comparison
+        cl_trend = fund("x_volt")[0] / fund("v_set")[0]
+        out["cl_trend_fit"] = [cl_trend.real, cl_trend.imag]
         out["distortion"] = {"x_volt": d_cl, "v_fb": d_ol}
         out["peak_error_v"] = float(np.max(np.abs(res["v_err"][k0:k1])))
         out["saturated"] = bool(np.max(np.abs(res["v_com"][k0:k1])) > 0.98 * params_c["v_max"])
@@ -760,21 +834,57 @@ def _worker(task):
     return _json_safe(pt)
 
 
+def predicted_start(f, history):
+    """The start of a chain's next test at ``f`` [Hz] from the final states of the tests before it.
+
+    ``history`` holds (frequency, final state, settled) of the chain's last tests, most recent last.
+    When the last two tests both *settled* (their final states lie on their orbits within the
+    criterion), the secant predictor of a continuation method: the orbit's state at the sine's phase 0,
+    extrapolated linearly in log f through the last two, s = s₁ + r·(s₁ − s₂), r = ln(f/f₁)/ln(f₁/f₂)
+    (the orbit moves smoothly with the frequency, so the error left falls from first to second order
+    in the step).  Otherwise the last test's final state: extrapolating through states that still carry
+    a transient doubles it (measured, 5 V, 20 °C, 29–143 Hz where the tests run to the fixed
+    criterion's length: errors 2e-4…8e-4 against the tight reference with the secant through unsettled
+    states).  With no history, None (the equilibrium).  Only with ``CHAIN_PREDICTOR = "secant"``; the
+    default "previous" always hands on the last test's final state.
+    """
+    if not history:
+        return None
+    f1, s1, settled1 = history[-1]
+    if CHAIN_PREDICTOR != "secant" or len(history) < 2 or not (settled1 and history[-2][2]):
+        return s1
+    f2, s2, _ = history[-2]
+    r = math.log(float(f) / f1) / math.log(f1 / f2)
+    return tuple(np.asarray(a1, float) + r * (np.asarray(a1, float) - np.asarray(a2, float)) for a1, a2 in zip(s1, s2))
+
+
 def _chain_worker(task):
     """The points of one continuation chain, in order: the first from ``start`` (the equilibrium), each
-    next one from the final state of the one before.  After a failed point the chain goes on from the
-    equilibrium again; such points are flagged ``"continued_after_failure"`` (not cached)."""
+    next one from :func:`predicted_start` of the ones before.  If a test from the predicted state fails,
+    it is run again from the previous test's final state (recorded as ``"start_retry"``).  After a
+    failed point the chain goes on from the equilibrium again; such points are flagged
+    ``"continued_after_failure"`` (not cached)."""
     case, freqs, params, model_options, fit, start = task
-    out, state, broken = [], None, False
+    out, history, broken = [], [], False
     for f in freqs:
+        init = predicted_start(f, history)
         try:
-            pt = response_point(f, case.amplitude, case.conditions(), params, case.mode, model_options, fit, start,
-                                initial_state=state, return_state=True)
+            try:
+                pt = response_point(f, case.amplitude, case.conditions(), params, case.mode, model_options, fit,
+                                    start, initial_state=init, return_state=True)
+            except SimulationError as exc:
+                if init is None or init is history[-1][1]:
+                    raise
+                pt = response_point(f, case.amplitude, case.conditions(), params, case.mode, model_options, fit,
+                                    start, initial_state=history[-1][1], return_state=True)
+                pt["start_retry"] = f"from the previous state (predicted start failed: {str(exc)[:120]})"
             state = pt.pop("_final_state", None)
         except Exception as exc:  # recorded per point; the chain restarts from the equilibrium
-            pt, state, broken = _failed_point(f, exc), None, True
+            pt, history, broken = _failed_point(f, exc), [], True
             out.append(_json_safe(pt))
             continue
+        settled = (pt.get("settle") or {}).get("criterion") == "settled"
+        history = (history + [(float(f), state, settled)])[-2:] if state is not None else []
         if broken:
             pt["continued_after_failure"] = True
         out.append(_json_safe(pt))

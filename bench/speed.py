@@ -463,6 +463,7 @@ def campaign(workers=2, points=40, log=None) -> dict:
             busy = sum(pt.get("wall_s") or 0.0 for r in res for pt in r["points"])
             periods = sum((pt.get("settle") or {}).get("periods_simulated", 0) for r in res for pt in r["points"])
             settled = sum(1 for r in res for pt in r["points"] if (pt.get("settle") or {}).get("criterion") == "settled")
+            steps = sum((pt.get("settle") or {}).get("idas_steps", 0) for r in res for pt in r["points"])
             npts = sum(len(r["points"]) for r in res)
         except (OSError, ValueError, KeyError):
             pass
@@ -475,7 +476,7 @@ def campaign(workers=2, points=40, log=None) -> dict:
         # the sum of the tests' own wall times over the workers: with perfect balance the run would take
         # this / workers (plus start-up); the gap to the measured wall is imbalance, start-up and load
         out.update({"sum_test_wall_s": busy, "ideal_wall_s": busy / workers, "points": npts,
-                    "periods_simulated": periods, "points_settled": settled})
+                    "periods_simulated": periods, "points_settled": settled, "idas_steps": steps})
     if p.returncode != 0:
         out["stderr"] = p.stderr[-800:]
     try:
@@ -494,76 +495,128 @@ def steady_state_criterion() -> str:
     fit = FR.FitSettings()
     return (f"each case's frequencies in 2 continuation chains, each from its highest frequency down (the first "
             f"point from the equilibrium, every next one from the final state of the one before, phase-aligned: "
-            f"whole periods end at the sine's phase 0); each point simulated in pieces until its fit window of "
-            f"max({fit.fit_periods} periods, {fit.min_fit:g} s) has an estimated transient ≤ {FR.SETTLE_TOL:g} of "
-            f"the x_volt/V_set ratio (single-period ratios: a geometric decay measured from the last three "
-            f"ΔR_j/ΔR_(j−1), else {FR.SETTLE_Q_DEFAULT:g} a period assumed; estimate = largest per-period change "
-            f"/ (1 − decay)), at most to the fixed criterion (skip max({fit.skip_periods:g} periods, "
-            f"{fit.min_skip:g} s)); fit of a·cos + b·sin + c + d·t over whole periods, "
-            f"{fit.points_per_period} output points per period; IDAS rtol {fit.rtol:g}, atol {fit.atol:g}")
+            f"whole periods end at the sine's phase 0); each point simulated in pieces until a window of "
+            f"max({FR.SETTLE_FIT_PERIODS} periods, {FR.SETTLE_MIN_FIT:g} s) has an estimated transient ≤ "
+            f"{FR.SETTLE_TOL:g} of the x_volt/V_set ratio (single-period ratios: a geometric decay measured from "
+            f"the last three ΔR_j/ΔR_(j−1), else {FR.SETTLE_Q_DEFAULT:g} a period assumed; estimate = largest "
+            f"per-period change / (1 − decay)), at most to the fixed criterion (skip max({fit.skip_periods:g} "
+            f"periods, {fit.min_skip:g} s), window max({fit.fit_periods} periods, {fit.min_fit:g} s)); "
+            f"fundamentals by a DFT over the window's whole periods, {fit.points_per_period} output points per "
+            f"period, the straight line through the window's end samples removed (exact for a periodic response "
+            f"plus a drift); IDAS rtol {fit.rtol:g}, atol {fit.atol:g}")
 
 
 def campaign_accuracy(cases=((5.0, 20.0), (5.0, -40.0), (5.0, 130.0)), every=1, log=None) -> dict:
     """The campaign's closed-loop ratios against a tight reference, for its criterion variants.
 
     Reference: IDAS rtol 1e-8 / atol 1e-9, every point from the equilibrium, skip max(10 periods, 0.15 s)
-    (twice the fixed criterion's transient), the same fit.  Variants, all at the campaign's rtol 1e-6:
-    the fixed criterion from the equilibrium (rounds 1–2), the new steady-state criterion from the
-    equilibrium (no continuation), and the campaign's default (continuation chains + the criterion,
-    through ``run_campaign`` in this process).  Every ``every``-th of the 40 thesis frequencies; errors
-    are |CL/CL_ref − 1| (complex, so gain and phase together), with the CPU time of each variant.  A
-    frequency whose reference run fails (IDAS too much work at rtol 1e-8) is left out of the statistics
-    and named.
+    (twice the fixed criterion's transient), the fixed criterion's window (max(3 periods, 20 ms)) and
+    the campaign's fit, the DFT with the end-point line removed (exact for a periodic response plus a
+    drift); the same run's least-squares fit a·cos + b·sin + c + d·t (the fit before issue 14 round 3)
+    is kept as the trend-fit reference.  Variants, all at the campaign's rtol 1e-6: the fixed criterion
+    from the equilibrium, the steady-state criterion from the equilibrium (no continuation), the
+    campaign's default (continuation chains, each test from the previous one's final state, through
+    ``run_campaign`` in this process), the same with the secant predictor (``CHAIN_PREDICTOR``), and
+    the previous default (trend fit, the fixed criterion's window, each chain test from
+    the previous final state), the latter against both references.  Every ``every``-th of the 40 thesis
+    frequencies; errors are |CL/CL_ref − 1| (complex, so gain and phase together), with the CPU time of
+    each variant.  A frequency whose reference run fails (IDAS too much work at rtol 1e-8) is left out
+    of the statistics and named.
     """
     from analysis import frequency as FR
     log = log or (lambda *a: None)
     fs = FR.default_frequencies()[::every]
     ref_fit = FR.FitSettings(skip_periods=10, min_skip=0.15, rtol=1e-8, atol=1e-9)
+    previous = {"CLOSED_FIT": "trend", "SETTLE_FIT_PERIODS": None, "CHAIN_PREDICTOR": "previous"}
 
-    def points(case, fit, settle):
-        tol = FR.SETTLE_TOL
-        FR.SETTLE_TOL = tol if settle else -1.0
+    def with_settings(settings, fn):
+        old = {k: getattr(FR, k) for k in settings}
         try:
+            for k, v in settings.items():
+                setattr(FR, k, v)
+            return fn()
+        finally:
+            for k, v in old.items():
+                setattr(FR, k, v)
+
+    def points(case, fit, settle, key="cl"):
+        def go():
             out = []
             for f in fs:
                 try:
-                    out.append(complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=fit)["cl"]))
+                    out.append(complex(*FR.response_point(f, case.amplitude, case.conditions(), fit=fit)[key]))
                 except Exception:  # noqa: BLE001 -- recorded as a missing point
                     out.append(complex(np.nan, np.nan))
             return np.array(out)
-        finally:
-            FR.SETTLE_TOL = tol
+        return with_settings({} if settle else {"SETTLE_TOL": -1.0}, go)
+
+    def reference(case):
+        out = {"cl": [], "cl_trend_fit": []}
+
+        def go():                     # the fixed criterion: skip max(10 periods, 0.15 s), then its window
+            for f in fs:
+                try:
+                    pt = FR.response_point(f, case.amplitude, case.conditions(), fit=ref_fit)
+                    for k in out:
+                        out[k].append(complex(*pt[k]))
+                except Exception:  # noqa: BLE001 -- recorded as a missing point
+                    for k in out:
+                        out[k].append(complex(np.nan, np.nan))
+        with_settings({"SETTLE_TOL": -1.0}, go)
+        return {k: np.array(v) for k, v in out.items()}
 
     def campaign_points(case):
         r = FR.run_campaign([case], fs, workers=1, cache_dir=None, progress=False)[0]["points"]
-        return np.array([complex(*p["cl"]) if p.get("ok") else complex(np.nan, np.nan) for p in r]), r
+        return np.array([complex(*p["cl"]) if p.get("ok") else complex(np.nan, np.nan) for p in r])
 
     out = {"frequencies_hz": [float(f) for f in fs], "cases": [],
-           "reference": "IDAS rtol 1e-8 / atol 1e-9, from the equilibrium, skip max(10 periods, 0.15 s), same fit",
+           "reference": ("IDAS rtol 1e-8 / atol 1e-9, from the equilibrium, skip max(10 periods, 0.15 s), "
+                         "window max(3 periods, 20 ms), the campaign's DFT fit (end-point line removed)"),
            "criterion": steady_state_criterion()}
+
+    def row(label, cl, ref, bad, cpu):
+        ok = np.isfinite(cl) & ~bad
+        e = np.abs(cl[ok] / ref[ok] - 1)
+        fo = fs[ok]
+        return {"variant": label, "cpu_s": cpu, "cl_error_max": float(e.max()),
+                "cl_error_median": float(np.median(e)),
+                "phase_error_max_deg": float(np.degrees(np.max(np.abs(np.angle(cl[ok] / ref[ok]))))),
+                "worst_f_hz": float(fo[int(np.argmax(e))]), "n_points": int(ok.sum()),
+                "errors": [float(x) for x in e]}
+
     for amp, temp in cases:
         case = FR.Case(amp, temp)
         c0 = time.process_time()
-        ref = points(case, ref_fit, False)
-        rows = [{"variant": "reference (rtol 1e-8, skip max(10 periods, 0.15 s))", "cpu_s": time.process_time() - c0}]
+        refs = reference(case)
+        ref, ref_trend = refs["cl"], refs["cl_trend_fit"]
         bad = ~np.isfinite(ref)
-        variants = [("fixed criterion from the equilibrium (rounds 1–2)", lambda: points(case, FR.FitSettings(), False)),
-                    ("new criterion from the equilibrium (no continuation)",
-                     lambda: points(case, FR.FitSettings(), True)),
-                    ("new criterion + continuation chains (default)", lambda: campaign_points(case)[0])]
-        for label, fn in variants:
+        rows = [{"variant": "reference (rtol 1e-8, skip max(10 periods, 0.15 s), DFT fit)",
+                 "cpu_s": time.process_time() - c0},
+                row("the reference's own trend fit (a·cos + b·sin + c + d·t, same run and window)", ref_trend, ref,
+                    bad, 0.0)]
+        log(f"    {case.label}: reference CPU {rows[0]['cpu_s']:.1f} s; trend fit vs DFT: max "
+            f"{rows[1]['cl_error_max']:.2e}, median {rows[1]['cl_error_median']:.2e}")
+        variants = [("fixed criterion from the equilibrium", lambda: points(case, FR.FitSettings(), False), ref),
+                    ("criterion from the equilibrium (no continuation)",
+                     lambda: points(case, FR.FitSettings(), True), ref),
+                    ("criterion + continuation chains (default)", lambda: campaign_points(case), ref),
+                    ("criterion + continuation chains, secant predictor where the last two settled",
+                     lambda: with_settings({"CHAIN_PREDICTOR": "secant"}, lambda: campaign_points(case)), ref)]
+        for label, fn, r_ in variants:
             c0 = time.process_time()
             cl = fn()
-            cpu = time.process_time() - c0
-            ok = np.isfinite(cl) & ~bad
-            e = np.abs(cl[ok] / ref[ok] - 1)
-            fo = fs[ok]
-            rows.append({"variant": label, "cpu_s": cpu, "cl_error_max": float(e.max()),
-                         "cl_error_median": float(np.median(e)),
-                         "phase_error_max_deg": float(np.degrees(np.max(np.abs(np.angle(cl[ok] / ref[ok]))))),
-                         "worst_f_hz": float(fo[int(np.argmax(e))]), "n_points": int(ok.sum()),
-                         "errors": [float(x) for x in e]})
-            log(f"    {case.label}: {label}: CPU {cpu:.1f} s, max |ΔCL|/|CL| {e.max():.2e}, median {np.median(e):.2e}")
+            rows.append(row(label, cl, r_, bad, time.process_time() - c0))
+            log(f"    {case.label}: {label}: CPU {rows[-1]['cpu_s']:.1f} s, max {rows[-1]['cl_error_max']:.2e}, "
+                f"median {rows[-1]['cl_error_median']:.2e}")
+        c0 = time.process_time()
+        cl_prev = with_settings(previous, lambda: campaign_points(case))
+        cpu = time.process_time() - c0
+        rows.append(row("previous default (trend fit, fixed-length window, previous-state start) vs the DFT "
+                        "reference", cl_prev, ref, bad, cpu))
+        rows.append(row("previous default vs the trend-fit reference (as published before)", cl_prev, ref_trend,
+                        bad, cpu))
+        for r_ in rows[-2:]:
+            log(f"    {case.label}: {r_['variant']}: max {r_['cl_error_max']:.2e}, median {r_['cl_error_median']:.2e}")
         out["cases"].append({"case": case.label, "rows": rows,
                              "reference_failed_hz": [float(f) for f in fs[bad]]})
     return out

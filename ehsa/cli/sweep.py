@@ -12,11 +12,14 @@ Steady state (analysis.frequency, module docstring): each case's frequencies
 run as continuation chains (``--chains``, 2 by default, each from its highest
 frequency down; the first point of a chain starts from the equilibrium, every
 next one from the final state of the one before — whole periods end at the
-sine's phase 0, where the next sine starts).  A point is simulated in pieces
-until its fit window (max(3 periods, 20 ms)) has an estimated transient
-≤ SETTLE_TOL = 1e-5 of the x_volt/V_set ratio (per-period ratios, geometric
-decay measured, or 0.5 a period assumed), at most to the fixed criterion (skip
-max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7.  ``--no-continuation``
+sine's phase 0, where the next sine starts).  A
+point is simulated in pieces until a window of max(2 periods, 5 ms) has an
+estimated transient ≤ SETTLE_TOL = 1e-5 of the x_volt/V_set ratio
+(per-period ratios, geometric decay measured, or 0.5 a period assumed), at
+most to the fixed criterion (skip max(5 periods, 50 ms), window max(3
+periods, 20 ms)); fundamentals by a DFT over the window's whole periods with
+the straight line through its end samples removed (exact for a periodic
+response plus a drift); IDAS rtol 1e-6 / atol 1e-7.  ``--no-continuation``
 starts every point from the equilibrium (same criterion).
 """
 from __future__ import annotations
@@ -73,12 +76,12 @@ EXAMPLES = ['ehsa sweep --amplitudes 2,5 --temperatures 20 --points 10']   # sho
 STEADY_STATE_HELP = (
     "Nonlinear closed-loop sine tests (V_set -> x_volt, and err -> V_F/B inside the loop). Steady state: each "
     "case's frequencies run as --chains continuation chains, each from its highest frequency down (the first "
-    "point from the equilibrium, every next one from the final state of the one before); a point is simulated "
-    "until its fit window of max(3 periods, 20 ms) has an estimated transient <= 1e-5 of the x_volt/V_set "
-    "ratio (from the per-period ratios: geometric decay measured, or 0.5 a period assumed), at most to the "
-    "fixed criterion (skip max(5 periods, 50 ms)); IDAS rtol 1e-6 / atol 1e-7. Against a tight reference "
-    "(rtol 1e-8, skip max(10 periods, 0.15 s)) the median error of the closed-loop ratio is 2-5e-6, the worst "
-    "1.7e-4 (-40 degC, 7 Hz).")
+    "point from the equilibrium, every next one from the final state of the one before); a point is simulated until a window of "
+    "max(2 periods, 5 ms) has an estimated transient <= 1e-5 of the x_volt/V_set ratio (from the per-period "
+    "ratios: geometric decay measured, or 0.5 a period assumed), at most to the fixed criterion (skip max(5 "
+    "periods, 50 ms), window max(3 periods, 20 ms)); fundamentals by a DFT over whole periods with the line "
+    "through the window's end samples removed (exact for a periodic response plus a drift); IDAS rtol 1e-6 / "
+    "atol 1e-7. ACCURACY_PLACEHOLDER")
 
 
 def positive_int(text):

@@ -43,20 +43,25 @@ def _runner(amp, tau, f=F):
 
 def _fit_window(res, k, n_fit, w=W):
     k0, k1 = k * N, (k + n_fit) * N
-    tw = res.t[k0:k1]
-    Vs, _ = FR._fit_smooth(tw, res["v_set"][k0:k1], w)
-    Xv, _ = FR._fit_smooth(tw, res["x_volt"][k0:k1], w)
+    assert k1 < len(res.t)                            # the DFT needs the window's end sample
+    Vs, _ = FR.fundamental_dft(res.t, res["v_set"], w, k0, k1)
+    Xv, _ = FR.fundamental_dft(res.t, res["x_volt"], w, k0, k1)
     return Xv / Vs
+
+
+def test_settled_window_length():
+    assert FR.settled_window(1.0) == 2 and FR.settled_window(100.0) == 2
+    assert FR.settled_window(1000.0) == 5 and FR.settled_window(401.0) == 3     # ceil(5 ms · f)
 
 
 def test_settled_response_takes_the_short_skip_and_the_exact_ratio():
     run, calls = _runner(amp=0.5, tau=0.01)          # gone (e^-50) after one 0.5 s period
     res, k, n_fit, info = FR._steady_state_run(run, None, W, N, 5, 3, F)
-    # the window [0, 3) holds the transient of period 0 (changes ≈ 0.5·e^-0 … ≫ tol): rejected; one more
-    # period, window [1, 4): settled (changes e^-50), fit over the same 3 periods as the fixed criterion
-    assert info["criterion"] == "settled" and k == 1 and n_fit == 3
-    assert calls == [(3, 0.0), (1, pytest.approx(1.5))]   # 3 + 1 periods, not 5 + 3
-    assert abs(_fit_window(res, k, 3) / RATIO - 1) < 1e-12
+    # the window [0, 2) holds the transient of period 0 (changes ≈ 0.5 ≫ tol): rejected; one more
+    # period, window [1, 3): settled (changes e^-50), fitted over the settled window's 2 periods
+    assert info["criterion"] == "settled" and k == 1 and n_fit == FR.settled_window(F) == 2
+    assert calls == [(2, 0.0), (1, pytest.approx(1.0))]   # 2 + 1 periods, not 5 + 3
+    assert abs(_fit_window(res, k, n_fit) / RATIO - 1) < 1e-12
 
 
 def test_unsettled_response_continues_to_the_fixed_skip():
@@ -64,14 +69,17 @@ def test_unsettled_response_continues_to_the_fixed_skip():
     res, k, n_fit, info = FR._steady_state_run(run, None, W, N, 5, 3, F)
     assert info["criterion"].startswith("fixed") and k == 5 and n_fit == 3
     assert info["transient_estimate_at_end"] > FR.SETTLE_TOL
-    # first the 3-period window, then one period (0.005 s < one period) at a time, each from the last state
-    assert calls == [(3, 0.0)] + [(1, pytest.approx(0.5 * j)) for j in range(3, 8)]
+    # first the 2-period settled window, then one period (0.005 s < one period) at a time, each from
+    # the last state, up to the fixed criterion's 5 + 3 periods, whose window is then taken
+    assert calls == [(2, 0.0)] + [(1, pytest.approx(0.5 * j)) for j in range(2, 8)]
     assert len(res.t) == 8 * N + 1 and np.allclose(np.diff(res.t), 1 / (F * N))
     # the joined run equals one continuous run over the fixed 5 + 3 periods
     ref = _Run(8, 0.0, 0.5, 2.0)
     assert np.allclose(res["x_volt"], ref["x_volt"], atol=1e-14)
-    assert _fit_window(res, 5, 3) == pytest.approx(_fit_window(ref, 5, 3), rel=1e-12)
     assert res.final_state()[0][0] == pytest.approx(4.0)
+    ref_r = FR.fundamental_dft(ref.t, ref["x_volt"], W, 5 * N, 8 * N)[0] / \
+        FR.fundamental_dft(ref.t, ref["v_set"], W, 5 * N, 8 * N)[0]
+    assert _fit_window(res, 5, 3) == pytest.approx(ref_r, rel=1e-12)
 
 
 def test_slow_geometric_transient_is_followed_until_its_estimate_is_below_the_tolerance():
@@ -80,9 +88,19 @@ def test_slow_geometric_transient_is_followed_until_its_estimate_is_below_the_to
     run, calls = _runner(amp=0.5, tau=0.1)
     res, k, n_fit, info = FR._steady_state_run(run, None, W, N, 20, 3, F)
     assert info["criterion"] == "settled"
-    exact = abs(_fit_window(res, k, 3) / RATIO - 1)
+    exact = abs(_fit_window(res, k, n_fit) / RATIO - 1)
     assert exact <= FR.SETTLE_TOL
+    # a window one period earlier is not settled: the method stops at the first window within the bound
+    assert abs(_fit_window(res, k - 1, n_fit) / RATIO - 1) > FR.SETTLE_TOL
     assert k < 20 and info["periods_simulated"] < 23
+
+
+def test_slow_decay_of_a_continued_run_settles_in_few_periods():
+    # a start already close to the orbit (a continuation: 1e-4 off, τ = 0.2 s, q = e^-2.5 a period)
+    run, calls = _runner(amp=1e-4, tau=0.2)
+    res, k, n_fit, info = FR._steady_state_run(run, None, W, N, 5, 3, F)
+    assert info["criterion"] == "settled" and info["periods_simulated"] < 8
+    assert abs(_fit_window(res, k, n_fit) / RATIO - 1) <= FR.SETTLE_TOL
 
 
 def test_detection_off_runs_the_fixed_criterion():
