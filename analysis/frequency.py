@@ -58,16 +58,24 @@ window has settled by the fixed criterion's length, the fixed window
 (criterion, periods skipped and simulated, the estimate, IDAS steps).
 
 The tolerance is tied to what is delivered against a tight reference (IDAS
-rtol 1e-8, skip max(10 periods, 0.15 s), the same fit; bench
-``campaign_accuracy``, all 40 thesis frequencies, 5 V at 20, −40 and 130 °C):
-with the continuation below the campaign's errors |CL/CL_ref − 1| are 2.0e-6,
-4.6e-6 and 1.9e-6 in the median and 4.8e-5, 1.7e-4 and 3.7e-5 at the worst
-point (−40 °C, 7 Hz, where the response still changes by 1e-4 a period after
-the fixed skip and the reference itself is not settled), against 6.4e-6,
-4.8e-6, 5.3e-6 and 6.2e-4, 1.8e-4, 6.4e-4 for the fixed criterion from the
-equilibrium.  The same criterion without the continuation changes little
-(−40 °C median 4.9e-6): the gain in accuracy is the continuation's.  IDAS runs at ``FitSettings.rtol`` 1e-6 / atol 1e-7: rtol 1e-5
-(with continuation chains) gave a median error of 1.9e-5 at −40 °C, 4× worse.
+rtol 1e-8, skip max(10 periods, 0.15 s) from the equilibrium, the fixed
+criterion's window, the same DFT fit; bench ``campaign_accuracy``, all 40
+thesis frequencies, 5 V at 20, −40 and 130 °C): the campaign's errors
+|CL/CL_ref − 1| are 3.5e-6, 5.1e-6 and 3.8e-6 in the median and 5.0e-5,
+1.9e-4 and 6.3e-5 at the worst point (84 Hz, 7 Hz, 119 Hz; at 5–150 Hz the
+tests run to the fixed criterion's length, the response still changing by
+1e-5…1e-4 a period, and at −40 °C, 5–30 Hz, the reference itself is not
+settled), against 5.7e-6, 5.0e-6, 4.8e-6 and 6.3e-4, 1.5e-4, 6.9e-4 for the
+fixed criterion from the equilibrium.  The previous fit (least squares with a
+trend term, module "Fit" below) is off the DFT reference by 2.7e-4, 2.5e-3
+and 3.4e-4 in the median (3.1e-3, 1.2e-2, 3.1e-3 at worst): its leak of the
+harmonics, not a transient; the previous campaign against a reference of its
+own fit was 1.8e-6, 4.5e-6, 2.4e-6 (median) and 4.8e-5, 1.7e-4, 3.7e-5 (worst)
+— its own bias cancelled, as the same window length was used.  A 3-period
+settled window instead of 2 gave the same errors at 20 °C (median 3.52e-6,
+max 5.0e-5) with 9 % more IDAS steps.  IDAS runs at ``FitSettings.rtol``
+1e-6 / atol 1e-7: rtol 1e-5 (with continuation chains) gave a median error
+of 1.9e-5 at −40 °C, 4× worse.
 
 Continuation in frequency (:func:`run_campaign`)
 ------------------------------------------------

@@ -81,7 +81,7 @@ STEADY_STATE_HELP = (
     "ratios: geometric decay measured, or 0.5 a period assumed), at most to the fixed criterion (skip max(5 "
     "periods, 50 ms), window max(3 periods, 20 ms)); fundamentals by a DFT over whole periods with the line "
     "through the window's end samples removed (exact for a periodic response plus a drift); IDAS rtol 1e-6 / "
-    "atol 1e-7. ACCURACY_PLACEHOLDER")
+    "atol 1e-7. Against a tight reference (rtol 1e-8, skip max(10 periods, 0.15 s), same fit) the median error of the closed-loop ratio is 3.5-5.1e-6, the worst 1.9e-4 (-40 degC, 7 Hz).")
 
 
 def positive_int(text):
