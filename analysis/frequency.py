@@ -307,9 +307,6 @@ CLOSED_FIT = "dft"
 #: final state) or "secant" (extrapolated through the last two where both settled; measured on three
 #: cases: 3–4 % fewer IDAS steps, the accuracy mixed — bench ``campaign_accuracy`` — so not the default).
 CHAIN_PREDICTOR = "previous"
-#: The cap of a continued test (one started from a chain's predicted state): skip
-#: max(periods, seconds) instead of the fixed criterion's; None keeps the fixed criterion's.
-CONTINUED_SKIP = None
 
 
 def settled_window(f, n_fit=None) -> int:
@@ -329,7 +326,7 @@ def criterion_settings() -> dict:
     return {"tol": SETTLE_TOL, "min_periods": SETTLE_MIN_PERIODS,
             "q_default": SETTLE_Q_DEFAULT, "geometric_agreement": SETTLE_GEOMETRIC_AGREEMENT,
             "piece_s": SETTLE_PIECE, "fit_periods": SETTLE_FIT_PERIODS, "min_fit_s": SETTLE_MIN_FIT,
-            "closed_fit": CLOSED_FIT, "chain_predictor": CHAIN_PREDICTOR, "continued_skip": CONTINUED_SKIP}
+            "closed_fit": CLOSED_FIT, "chain_predictor": CHAIN_PREDICTOR}
 
 
 class _Joined:
@@ -540,8 +537,6 @@ def response_point(f_hz, amplitude, conditions: Conditions | None = None, params
             initial = _linear_start(op, "x_set_c0", a / G, w)   # ∂f/∂c0 = ∂f/∂x_set
         if initial_state is not None:
             initial, start = initial_state, "continued"
-            if CONTINUED_SKIP is not None:
-                n_skip = int(math.ceil(max(CONTINUED_SKIP[0] / f, CONTINUED_SKIP[1]) * f - 1e-9))
         res, n_skip, n_fit, settle = _steady_state_run(
             lambda periods, init: simulate(Sine(a / G, f), t_end=periods / f, conditions=conditions, params=params,
                                            dt_out=dt, rtol=fit.rtol, atol=fit.atol, model_options=model_options,
