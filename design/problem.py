@@ -67,6 +67,7 @@ _W_UNIT = 2 * math.pi * 100.0       # NLP scaling of the crossover frequencies
 # ≈ 0.1 converge in 10–40 iterations each; the first step that does not converge (in SLEW_STEP_MAX_ITER) ends it
 SLEW_CONTINUATION = (0.6, 0.7, 0.75, 0.8, 0.9, 1.0)
 SLEW_STEP_MAX_ITER = 150
+SLEW_UNIT = 1e-2                    # m/s: NLP scaling of the slew speed variable of the max-slew NLP
 # A fixed bandwidth target is checked on the absolute 1-2-5 series below it plus the target itself, so that
 # the frequencies checked for a lower target are a subset of those for a higher one (nested feasible sets:
 # a Pareto front over the target is monotone even where the closed loop dips below the target, e.g. at
@@ -273,6 +274,23 @@ def slowest_integrator_pole(A, i_I, i_skip=()):
     return float(ev[best].real), np.real(V[:, best] / V[i_I, best])
 
 
+def key_corner_indices(corners, nominal) -> list:
+    """Indices of the corners that usually bind: the most viscous fluid state at the lowest supply and highest
+    return pressure (bandwidth, stall force, slew), the least viscous at the highest supply and lowest return
+    (inlet flow, loop gain, margins), and the nominal operating point ``nominal`` (a :class:`Conditions`) or
+    the corner nearest to it."""
+    from ehsa_sym.fluid import kinematic_viscosity
+    nu = [float(kinematic_viscosity(c.fluid, c.temperature)) for c in corners]
+    cold = max(range(len(nu)), key=lambda k: (nu[k], -corners[k].supply_pressure, corners[k].return_pressure))
+    hot = min(range(len(nu)), key=lambda k: (nu[k], -corners[k].supply_pressure, corners[k].return_pressure))
+    c0 = nominal
+    nom = min(range(len(nu)), key=lambda k: (corners[k].fluid != c0.fluid,
+                                             abs(corners[k].temperature - c0.temperature),
+                                             abs(corners[k].supply_pressure - c0.supply_pressure),
+                                             abs(corners[k].return_pressure - c0.return_pressure)))
+    return sorted({cold, nom, hot})
+
+
 @dataclass
 class SizingResult:
     status: str
@@ -313,10 +331,16 @@ class SizingProblem:
 
     def __init__(self, req: Requirements, params: ParameterSet | None = None, objective: str = "mass",
                  springs: str = "caged", extra_bandwidth: dict | None = None, pole_constraint: bool = True,
-                 slew_margins: dict | None = None, slew_constraint: bool = True):
+                 slew_margins: dict | None = None, slew_constraint: bool = True, slew_corner: int | None = None):
         import time
         t0, c0 = time.perf_counter(), time.process_time()
-        if objective not in OBJECTIVES:
+        if objective == "slew":
+            # the max-slew-speed NLP (:func:`max_slew_speed`): the rod speed at full jet-pipe deflection at one
+            # corner is a variable, maximised under every other constraint of the sizing NLP
+            if slew_corner is None or not 0 <= int(slew_corner) < len(req.envelope()):
+                raise ValueError(f"slew_corner = {slew_corner!r} is invalid for objective 'slew': give a corner "
+                                 f"index in [0, {len(req.envelope()) - 1}]")
+        elif objective not in OBJECTIVES:
             raise ValueError(f"objective '{objective}' is unknown; valid: {', '.join(OBJECTIVES)}")
         if springs not in SPRINGS:
             raise ValueError(f"springs '{springs}' is unknown; valid: {', '.join(SPRINGS)}")
@@ -330,6 +354,7 @@ class SizingProblem:
         self.pole_constraint = bool(pole_constraint)
         self.slew_margins = {int(k): float(v) for k, v in (slew_margins or {}).items()}
         self.slew_constraint = bool(slew_constraint)
+        self.slew_corner = None if objective != "slew" else int(slew_corner)
         cond = Conditions(fluid=req.fluid, temperature=req.temperature, supply_pressure=req.supply_pressure,
                           return_pressure=req.return_pressure)
         cond.validate()
@@ -398,6 +423,7 @@ class SizingProblem:
         nd = len(self.names)
         d = ca.MX.sym("d", nd)
         fbw = ca.MX.sym("fbw")      # bandwidth / 100 Hz (variable only for the bandwidth objective)
+        vsl = ca.MX.sym("vslew") if self.slew_corner is not None else None   # slew speed / SLEW_UNIT (max-slew NLP)
         blocks = [("d", d)]
         g, lbg, ubg, gname, gcorner = [], [], [], [], []
 
@@ -468,6 +494,8 @@ class SizingProblem:
             # the force left there after the springs and the running seal friction must be ≥ 0 -- the
             # slew speed at full deflection is then ≥ v_req (the available force falls with the speed)
             v_req = (1 + self.slew_margin(k)) * req.large_step_m / req.step_settling_max_s
+            if vsl is not None and k == self.slew_corner:
+                v_req = vsl * SLEW_UNIT
             wm = var(f"wm_{k}", len(free_static) + mc_r.z.numel())
             xm = _moving_states(mc_r, free_static, wm, w_r, P["x_jp_max"], req.large_step_m, v_req)
             ode_m, alg_m = mc_r.residual_function(steady=True)(xm, wm[len(idx_free):], u0, p, 0)
@@ -477,7 +505,8 @@ class SizingProblem:
             f_spring_x = actuator.spring_force(P, req.large_step_m, self.springs)
             f_fric_m = actuator.stribeck_level(P, actuator.seal_friction_level(P, p1m, p2m), v_req) + P["b_visc"] * v_req
             f_slew = (p1m - p2m) * area - f_spring_x - f_fric_m
-            add(f_slew / 100.0, 0.0 if self.slew_constraint else -ca.inf, ca.inf, "large_step_slew", k)
+            add(f_slew / 100.0, 0.0 if self.slew_constraint or k == self.slew_corner else -ca.inf, ca.inf,
+                "large_step_slew", k)
             lay["slew"] = f"wm_{k}"
             slew_all.append(f_slew)
             # ---- inlet flow at the null ----------------------------------------------------------------
@@ -546,7 +575,11 @@ class SizingProblem:
             obj = volume / 1e-6          # cm³
         else:
             obj = -fbw
+        if vsl is not None:
+            obj = -vsl
         blocks.append(("fbw", fbw))
+        if vsl is not None:
+            blocks.append(("vslew", vsl))
         self.blocks = {}
         i = 0
         for name, v in blocks:
@@ -640,6 +673,8 @@ class SizingProblem:
                     s_ = mr.state_scale[names_x.index(n)]
                     lbx[sl.start + j], ubx[sl.start + j] = 0.5 * c.return_pressure / s_, c.supply_pressure / s_
         lbx[self.blocks["fbw"]], ubx[self.blocks["fbw"]] = 0.01, 50.0
+        if "vslew" in self.blocks:
+            lbx[self.blocks["vslew"]], ubx[self.blocks["vslew"]] = 0.01, 20.0
         return lbx, ubx
 
     def initial_guess(self, dvec=None):
@@ -694,6 +729,17 @@ class SizingProblem:
             x0[self.blocks[f"wm_{k}"]] = self._blocked_state(w_rest, ps, mc_r, moving=(self.req.large_step_m, v_req),
                                                             start=x0[self.blocks[f"wb_{k}"]])
         x0[self.blocks["fbw"]] = self.req.bandwidth_hz / 100.0
+        if "vslew" in self.blocks:
+            # the max-slew NLP starts at the start design's own slew speed (its force margin there is zero)
+            k = self.slew_corner
+            v0 = float(self.slew_speeds(x0, corners=[k])[0])
+            v0 = v0 if math.isfinite(v0) and v0 > 0 else self.req.large_step_m / self.req.step_settling_max_s
+            x0[self.blocks["vslew"]] = v0 / SLEW_UNIT
+            mc_r, _ = self.models(self.corners[k].fluid, "rest")
+            ps = self.corner_params(dvec, k)
+            x0[self.blocks[f"wm_{k}"]] = self._blocked_state(x0[self.blocks[f"w_rest_{k}"]], ps, mc_r,
+                                                            moving=(self.req.large_step_m, v0),
+                                                            start=x0[self.blocks[f"wb_{k}"]])
         return x0
 
     def _equilibrium(self, mc, ps, start=None, alt=None):
@@ -765,7 +811,7 @@ class SizingProblem:
             cur = np.array(rf(cur, s_ * x_full)).ravel()
         return cur
 
-    def slew_speeds(self, x):
+    def slew_speeds(self, x, corners=None):
         """Rod slew speed [m/s] at full jet-pipe deflection at the step's end position, per corner, of the design
         in ``x`` (:func:`slew_solver`: Newton from a few starts about the centred equilibrium, kept on the
         physical branch with chamber pressures between half the return pressure and the supply).  A report
@@ -773,7 +819,8 @@ class SizingProblem:
         x = np.asarray(x, float)
         d = x[self.blocks["d"]]
         out = []
-        for k, corner in enumerate(self.corners):
+        for k in (range(len(self.corners)) if corners is None else corners):
+            corner = self.corners[k]
             mc_r, _ = self.models(corner.fluid, "rest")
             mc_s, _ = self.models(corner.fluid, "sliding")
             w_r = x[self.blocks[f"w_rest_{k}"]]
@@ -782,6 +829,21 @@ class SizingProblem:
             ws = self._slew_state(w_fix, self.corner_params(d, k), mc_s, corner)
             out.append(float(ws[2]) * mc_s.state_scale[mc_s.state_names.index("v")] if ws is not None else math.nan)
         return np.array(out)
+
+    def slew_state_pressures(self, x, k) -> dict:
+        """Chamber and nozzle pressures [Pa] of the NLP's moving-rod state at corner ``k`` (the rod at the large
+        step's end position at the required speed, or at the max-slew NLP's speed), and the supply pressure
+        left at the nozzle: what the supply pipe's loss (§2.3) leaves of p_s at that flow."""
+        mc_r, _ = self.models(self.corners[k].fluid, "rest")
+        names_x = mc_r.state_names
+        free = ["p1", "p2"] + [n for n in names_x if n.startswith("p_n")]
+        wm = np.asarray(x, float)[self.blocks[self.layout["corners"][k]["slew"]]]
+        val = {n: float(wm[j] * mc_r.state_scale[names_x.index(n)]) for j, n in enumerate(free)}
+        p_n = min(v for n, v in val.items() if n.startswith("p_n"))
+        iq = mc_r.alg_names.index("q_in1")
+        return {"slew_p1_pa": val["p1"], "slew_p2_pa": val["p2"], "slew_nozzle_pressure_pa": p_n,
+                "slew_nozzle_fraction": p_n / self.corners[k].supply_pressure,
+                "slew_inlet_flow_lpm": float(wm[len(free) + iq] * mc_r.alg_scale[iq] * 6e4)}
 
     def _slew_state(self, w_fix, ps, mc, corner):
         """Scaled [p1, p2, v] of the slew state of design ``ps`` (see :func:`slew_solver`)."""
@@ -803,19 +865,8 @@ class SizingProblem:
         return best
 
     def key_corners(self) -> list:
-        """Indices of the corners that usually bind: the most viscous fluid state at the lowest supply and highest
-        return pressure (bandwidth, stall force), the least viscous at the highest supply and lowest return (inlet
-        flow, loop gain, margins), and the nominal operating point (or the corner nearest to it)."""
-        from ehsa_sym.fluid import kinematic_viscosity
-        nu = [float(kinematic_viscosity(c.fluid, c.temperature)) for c in self.corners]
-        cold = max(range(len(nu)), key=lambda k: (nu[k], -self.corners[k].supply_pressure, self.corners[k].return_pressure))
-        hot = min(range(len(nu)), key=lambda k: (nu[k], -self.corners[k].supply_pressure, self.corners[k].return_pressure))
-        c0 = self.conditions
-        nom = min(range(len(nu)), key=lambda k: (self.corners[k].fluid != c0.fluid,
-                                                 abs(self.corners[k].temperature - c0.temperature),
-                                                 abs(self.corners[k].supply_pressure - c0.supply_pressure),
-                                                 abs(self.corners[k].return_pressure - c0.return_pressure)))
-        return sorted({cold, nom, hot})
+        """Indices of the corners that usually bind (:func:`key_corner_indices`)."""
+        return key_corner_indices(self.corners, self.conditions)
 
     def solve(self, x0=None, staged=None, warm=False) -> SizingResult:
         """Solve from ``x0`` (default: staged from the registry design).
@@ -902,6 +953,10 @@ class SizingProblem:
             stages.append(dict(res.stats, corners=[c.label for c in self.corners], status=res.status, retry="cold",
                                slew_fraction=lam_final))
         res.aux["slew_fraction"] = lam_final
+        if lam_final != 1.0 and self.slew_constraint and self.objective != "slew" and res.success:
+            # the continuation stopped short: is the slew requirement out of the design space's reach? The
+            # max-slew-speed NLP at the corner furthest below its requirement, with the key corners' constraints
+            res.aux["slew_limit"] = self.slew_limit(res)
         tot = lambda key: sum(s_[key] for s_ in stages)
         evals = {}
         for s_ in stages:
@@ -912,6 +967,28 @@ class SizingProblem:
         res.iterations = res.stats["iterations"]
         res.solve_time = res.stats["solve_wall_s"]
         return res
+
+    def slew_limit(self, res, simulate_step=True) -> dict:
+        """The max-slew-speed NLP (:func:`max_slew_speed`) at the corner of ``res`` furthest below its required
+        slew speed, with the key corners' constraints, started from ``res.design``; with ``simulate_step`` also
+        the simulated large step of the max-slew design there (its settling time: the best the search found).
+        The ``result`` entry is dropped (the dict goes into ``res.aux``)."""
+        rows = res.aux["corners"]
+        ratio = [r["slew_speed_m_s"] / r["slew_speed_required_m_s"] if math.isfinite(r["slew_speed_m_s"]) else -1.0
+                 for r in rows]
+        k = int(np.argmin(ratio))
+        keys = [j for j in self.key_corners() if j != k]
+        out = max_slew_speed(self.req, k, corners=[k] + keys, start=res.design, params=self.params0,
+                             springs=self.springs)
+        out.pop("result", None)
+        out["required_m_s"] = rows[k]["slew_speed_required_m_s"]
+        out["reaches"] = bool(out["success"] and out["speed_m_s"] >= out["required_m_s"] * (1 - 1e-6))
+        out["settling_s"] = None
+        if simulate_step and out["success"]:
+            out["settling_s"] = large_step_settling(self.params_of(
+                [out["design"][n] / s for n, s in zip(self.names, self.nominal)], self.corner_base[k]),
+                self.corner_conditions[k], self.model_options("rest"), self.req.large_step_m)
+        return out
 
     def _solve(self, x0=None, warm=False, max_iter=None) -> SizingResult:
         import time
@@ -972,6 +1049,7 @@ class SizingProblem:
                    "slew_speed_required_m_s": (1 + self.slew_margin(k)) * self.req.large_step_m /
                    self.req.step_settling_max_s,
                    "slew_time_s": (float(self.req.large_step_m / slew_c[k]) if slew_c[k] > 0 else math.inf)}
+            row.update(self.slew_state_pressures(x, k))
             for rg in self.eq_regimes:
                 if f"wc_{rg}" in lay:
                     row[f"gain_crossover_hz_{rg}"] = float(x[self.blocks[lay[f'wc_{rg}']]][0] * 100)
@@ -1029,3 +1107,90 @@ def size(requirements=None, objective: str = "mass", springs: str = "caged",
     from .requirements import Requirements, load_requirements
     req = requirements if isinstance(requirements, Requirements) else load_requirements(requirements)
     return SizingProblem(req, params=params, objective=objective, springs=springs).solve()
+
+
+def max_slew_speed(req, corner: int, corners=None, start=None, params: ParameterSet | None = None,
+                   springs: str = "caged") -> dict:
+    """The largest large-step slew speed any design reaches at one corner (the max-slew-speed NLP).
+
+    The sizing NLP's constraints (equilibria, bandwidth, margins, poles, inlet flow, stall force, authority,
+    buckling, geometry, integral time) at the corners ``corners``, every design variable of ``req.variables``
+    free within its bounds, the slew constraint of the other corners off; the objective is the rod speed at
+    full jet-pipe deflection at the large step's end position at corner ``corner`` (the moving-rod state of
+    §2.3–2.4 with the speed a variable and the force left after springs and running friction ≥ 0).
+
+    Parameters
+    ----------
+    req : Requirements
+    corner : int
+        Index into ``req.envelope()`` of the corner whose slew speed is maximised.
+    corners : list of int, optional
+        Indices of the corners whose constraints hold (default: that corner and the sizing's
+        :meth:`SizingProblem.key_corners`).
+    start : dict, optional
+        Starting design (variable → SI value); default: the staged mass optimum of the same corners without
+        the slew constraint.
+
+    Returns
+    -------
+    dict
+        ``success``, ``status``, ``iterations``, ``speed_m_s`` (the maximum), ``step_time_s``
+        (large_step_m/speed), ``required_m_s`` ((1 + slew_margin)·large_step_m/step_settling_max_s),
+        ``reaches`` (speed ≥ required), ``design``, ``active`` (active constraints and bounds with
+        multipliers, corner labels), ``nozzle_pressure_pa`` and ``nozzle_fraction`` (the supply pressure left
+        at the nozzle in that state), ``corner_label``, ``result`` (the :class:`SizingResult`).
+    """
+    import copy
+    allc = req.envelope()
+    if not 0 <= int(corner) < len(allc):
+        raise ValueError(f"corner = {corner!r} is invalid: give an index in [0, {len(allc) - 1}]")
+    corner = int(corner)
+    if corners is None:
+        nominal = Conditions(fluid=req.fluid, temperature=req.temperature, supply_pressure=req.supply_pressure,
+                             return_pressure=req.return_pressure)
+        corners = [corner] + [k for k in key_corner_indices(allc, nominal) if k != corner]
+    else:
+        corners = [corner] + [int(k) for k in corners if int(k) != corner]
+    r1 = copy.copy(req)
+    r1.corners = [allc[k] for k in corners]
+    if start is None:
+        base = SizingProblem(r1, params=params, springs=springs, slew_constraint=False)
+        rs = base._solve(base.initial_guess()) if len(corners) == 1 else None
+        if rs is None or not rs.success:
+            r0 = copy.copy(r1)
+            rs = SizingProblem(r0, params=params, springs=springs, slew_constraint=False).solve(staged=True)
+        start = rs.design
+    pb = SizingProblem(r1, params=params, springs=springs, objective="slew", slew_corner=0, slew_constraint=False)
+    d0 = np.array([start.get(n, pb.nominal[i]) for i, n in enumerate(pb.names)]) / pb.nominal
+    x0 = pb.initial_guess(d0)
+    res = pb._solve(x0, warm=True)
+    if not res.success:
+        res = pb._solve(x0, warm=False)
+    x = res.aux["x"]
+    v = float(x[pb.blocks["vslew"]][0] * SLEW_UNIT)
+    v_req = (1 + req.slew_margin) * req.large_step_m / req.step_settling_max_s
+    act = []
+    for c in res.constraints:
+        if c["active"]:
+            ck = c.get("corner")
+            act.append({"name": c["constraint"], "corner": None if ck is None else corners[ck],
+                        "corner_label": None if ck is None else pb.corners[ck].label, "value": c["value"],
+                        "multiplier": c["multiplier"]})
+    pr = pb.slew_state_pressures(x, 0)
+    return {"success": res.success, "status": res.status, "iterations": res.iterations, "speed_m_s": v,
+            "step_time_s": req.large_step_m / v if v > 0 else math.inf, "required_m_s": v_req,
+            "reaches": bool(res.success and v >= v_req * (1 - 1e-6)), "design": res.design, "active": act,
+            "nozzle_pressure_pa": pr["slew_nozzle_pressure_pa"], "nozzle_fraction": pr["slew_nozzle_fraction"],
+            "inlet_flow_lpm": pr["slew_inlet_flow_lpm"], "corner": corner, "corner_label": allc[corner].label,
+            "corners": corners, "result": res}
+
+
+def large_step_settling(params, conditions, model_options, step, t_end=0.6):
+    """Settling time [s] (2 % band) of a ``step`` [m] on the nonlinear model at ``conditions`` (``None`` if it
+    does not settle within ``t_end``): the simulated check of a slew-speed answer."""
+    from analysis import Step, simulate
+    from analysis.metrics import step_metrics
+    r = simulate(Step(step), t_end=t_end, conditions=conditions, params=params, dt_out=2e-5,
+                 model_options=model_options, scenario=f"large step {step * 1e3:g} mm")
+    ts = step_metrics(r.t, r["x"], step)["settling_time"]
+    return float(ts) if math.isfinite(ts) else None

@@ -27,6 +27,17 @@ from .verify import verify
 GM_STEP_DB = 1.0
 
 
+def _slew_limit_note(lim):
+    """What the max-slew-speed NLP found (``result.aux["slew_limit"]``), as a clause of the why-not text."""
+    if not lim:
+        return ""
+    bind = sorted({a["name"] + (f"@{a['corner'] + 1}" if a.get("corner") is not None else "")
+                   for a in lim["active"] if a["name"] != "large_step_slew"})
+    return (f"; the max-slew-speed NLP reaches at most {lim['speed_m_s'] * 1e3:.2f} mm/s at corner {lim['corner'] + 1} "
+            f"({'enough' if lim['reaches'] else 'short of the ' + format(lim['required_m_s'] * 1e3, '.2f') + ' mm/s required'}"
+            f"; binding {', '.join(bind) or 'none'}; nozzle at {lim['nozzle_pressure_pa'] / 1e6:.2f} MPa)")
+
+
 def _actions(problem, result, ver, extra, req, slew=None):
     """What to add to the NLP for the failures in ``ver``: (new extra_bandwidth, new req, actions, unfixable,
     new slew margins)."""
@@ -71,7 +82,8 @@ def _actions(problem, result, ver, extra, req, slew=None):
                         f"{0 if lam is None else lam:.2f} of the required rod speed at the key corners (the next "
                         f"continuation step did not converge): slew at full jet-pipe deflection "
                         f"{row.get('slew_speed_m_s', float('nan')) * 1e3:.2f} mm/s, i.e. "
-                        f"{(t_pred or float('nan')) * 1e3:.0f} ms for the step")
+                        f"{(t_pred or float('nan')) * 1e3:.0f} ms for the step"
+                        + _slew_limit_note(result.aux.get("slew_limit")))
                 else:
                     m_old = problem.slew_margin(k)
                     fac = max(1.05, 1.05 * (t_meas / t_max if t_meas is not None else 2.0))

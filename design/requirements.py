@@ -17,7 +17,7 @@ from pathlib import Path
 from ehsa_sym.parameters import REGISTRY
 
 DEFAULT_FILE = Path(__file__).with_name("requirements_default.toml")
-OPTIONAL_VARIABLES = ("K_p", "K_i", "d_jet")
+OPTIONAL_VARIABLES = ("K_p", "K_i", "d_jet", "D_pipe")
 REGIMES = ("rest", "sliding")
 
 

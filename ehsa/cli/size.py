@@ -84,6 +84,27 @@ def _limiting(res, problem):
     return out
 
 
+def slew_infeasible_text(lim: dict, req) -> str:
+    """One line: the large-step slew requirement is out of the design space's reach (the max-slew-speed NLP's
+    answer at its corner: largest speed, binding constraints with their corners, pressure left at the nozzle,
+    the simulated step of that design)."""
+    bind = []
+    for a in lim["active"]:
+        if a["name"] == "large_step_slew":
+            continue
+        nm = a["name"] + (f" at {a['corner'] + 1}: {a['corner_label']}" if a.get("corner") is not None else "")
+        if nm not in bind:
+            bind.append(nm)
+    ts = lim.get("settling_s")
+    return (f"infeasible: the {req.large_step_m * 1e3:g} mm step in {req.step_settling_max_s:g} s needs a slew speed "
+            f"of {lim['required_m_s'] * 1e3:.2f} mm/s at corner {lim['corner'] + 1} ({lim['corner_label']}); the "
+            f"largest any design reaches there (max-slew-speed NLP, {lim['status']}) is {lim['speed_m_s'] * 1e3:.2f} "
+            f"mm/s ({lim['step_time_s'] * 1e3:.0f} ms for the step; simulated settling of that design "
+            f"{'no settling' if ts is None else format(ts * 1e3, '.0f') + ' ms'}), limited by "
+            f"{', '.join(bind) if bind else 'no active constraint found'}; supply pressure left at the nozzle "
+            f"{lim['nozzle_pressure_pa'] / 1e6:.2f} MPa ({lim['nozzle_fraction'] * 100:.0f} % of the supply)")
+
+
 def _write_params(out: Path, design: dict):
     """DIR/design_params.json: the optimum as a parameter-override file for ``--params`` (design variables only,
     so every command still sets temperature and pressures itself)."""
@@ -132,6 +153,13 @@ def run(args) -> int:
         return 1
     summary = _summary(problem, res, ver, sv["rounds"])
     summary["why_not_verified"] = sv["why_not"]
+    lim = res.aux.get("slew_limit")
+    infeasible = None
+    if lim is not None:
+        summary["slew_limit"] = {k: v for k, v in lim.items() if k != "design"} | {"design": lim["design"]}
+        if not lim["reaches"]:
+            infeasible = slew_infeasible_text(lim, req)
+            summary["infeasible"] = infeasible
     # the thesis design, through the same verification
     thesis = problem.params_of(np.ones(len(problem.names)))
     tres = SizingResult(status="thesis", success=True, iterations=0, objective=args.objective,
@@ -219,6 +247,11 @@ def run(args) -> int:
             reasons = sv["why_not"] or [x["name"] for x in ver["failing"]]
             print("not verified: " + ("nonlinear re-check skipped (--no-nonlinear)" if args.no_nonlinear and not
                                       ver["failing"] else "; ".join(reasons[:8])))
+        if infeasible:
+            print(infeasible)
         print(f"verified    {'yes' if ver['verified'] else 'NO'}; report: {out / 'design_report.md'}; "
               f"parameters: {ppath}")
+    if infeasible:
+        print(f"ehsa: {infeasible}", file=sys.stderr)
+        return 1
     return 0 if ver["verified"] else 1

@@ -220,7 +220,7 @@ def test_default_envelope_sizing_and_nonlinear_verification():
 # ---- the large-step slew constraint (issue 11, gap 1) ------------------------------------------------
 
 # the optimum of the envelope sizing before the slew constraint (fixed example; its 1.5 mm step at
-# −40 °C 17/0.7 MPa measured 381 ms by the nonlinear verification)
+# −40 °C 17/0.7 MPa measured 381 ms by the nonlinear verification); D_pipe (a variable since) at the thesis's 1.2 mm
 PREVIOUS_OPTIMUM = {"D_piston": 0.0129003, "d_rod": 0.00371536, "L_la": 0.0446448, "K_spring": 299.791,
                     "F_spring0": 45.9864, "d_jet": 0.00018189, "K_p": 541.585, "K_i": 6071.08}
 
@@ -239,18 +239,18 @@ def test_slew_force_margin_vanishes_at_the_solved_slew_speed():
     external force). Required speed = solved speed ⇒ force margin 0; a 2× error in the friction, spring or
     area terms of either breaks it."""
     prob = _one_corner_problem(COLD)
-    x0 = prob.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob.names]))
+    x0 = prob.initial_guess(np.array([PREVIOUS_OPTIMUM.get(n, REG[n].value) / REG[n].value for n in prob.names]))
     v = float(prob.slew_speeds(x0)[0])
     assert 3e-3 < v < 5e-3            # ≈ 3.8 mm/s: the cold corner's rate limit
     req = prob.req
     m = v * req.step_settling_max_s / req.large_step_m - 1
     prob2 = _one_corner_problem(COLD, slew_margin=m)
-    x2 = prob2.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob2.names]))
+    x2 = prob2.initial_guess(np.array([PREVIOUS_OPTIMUM.get(n, REG[n].value) / REG[n].value for n in prob2.names]))
     f_slew = float(prob2.corner_fn(x2)[2])
     assert abs(f_slew) < 0.05         # N, against ≈ 150 N of pressure force
     # and at 10 % more speed the margin is negative (the available force falls with the speed)
     prob3 = _one_corner_problem(COLD, slew_margin=(1 + m) * 1.1 - 1)
-    x3 = prob3.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob3.names]))
+    x3 = prob3.initial_guess(np.array([PREVIOUS_OPTIMUM.get(n, REG[n].value) / REG[n].value for n in prob3.names]))
     assert float(prob3.corner_fn(x3)[2]) < -1.0
 
 
@@ -260,7 +260,7 @@ def test_slew_time_predicts_the_cold_large_step():
     from analysis import Step, simulate
     from analysis.metrics import step_metrics
     prob = _one_corner_problem(COLD)
-    x0 = prob.initial_guess(np.array([PREVIOUS_OPTIMUM[n] / REG[n].value for n in prob.names]))
+    x0 = prob.initial_guess(np.array([PREVIOUS_OPTIMUM.get(n, REG[n].value) / REG[n].value for n in prob.names]))
     t_pred = prob.req.large_step_m / float(prob.slew_speeds(x0)[0])
     ps = prob.corner_params(x0[prob.blocks["d"]], 0)
     r = simulate(Step(1.5e-3), t_end=0.6, conditions=prob.corner_conditions[0], params=ps, dt_out=1e-4,
