@@ -974,14 +974,16 @@ class SizingProblem:
         the simulated large step of the max-slew design there (its settling time: the best the search found).
         The ``result`` entry is dropped (the dict goes into ``res.aux``)."""
         rows = res.aux["corners"]
-        ratio = [r["slew_speed_m_s"] / r["slew_speed_required_m_s"] if math.isfinite(r["slew_speed_m_s"]) else -1.0
-                 for r in rows]
+        # the full requirement (``res`` may come from a stage at λ < 1, whose rows carry λ·v_req)
+        v_req = [(1 + self.slew_margin(j)) * self.req.large_step_m / self.req.step_settling_max_s
+                 for j in range(len(rows))]
+        ratio = [r["slew_speed_m_s"] / v if math.isfinite(r["slew_speed_m_s"]) else -1.0 for r, v in zip(rows, v_req)]
         k = int(np.argmin(ratio))
         keys = [j for j in self.key_corners() if j != k]
         out = max_slew_speed(self.req, k, corners=[k] + keys, start=res.design, params=self.params0,
                              springs=self.springs)
         out.pop("result", None)
-        out["required_m_s"] = rows[k]["slew_speed_required_m_s"]
+        out["required_m_s"] = v_req[k]
         out["reaches"] = bool(out["success"] and out["speed_m_s"] >= out["required_m_s"] * (1 - 1e-6))
         out["settling_s"] = None
         if simulate_step and out["success"]:
@@ -1163,9 +1165,12 @@ def max_slew_speed(req, corner: int, corners=None, start=None, params: Parameter
     pb = SizingProblem(r1, params=params, springs=springs, objective="slew", slew_corner=0, slew_constraint=False)
     d0 = np.array([start.get(n, pb.nominal[i]) for i, n in enumerate(pb.names)]) / pb.nominal
     x0 = pb.initial_guess(d0)
-    res = pb._solve(x0, warm=True)
+    # Ipopt's default barrier first: the warm start (small μ) stalled at the speed's lower bound from a start
+    # rounded to 6 digits (500 iterations), where the default converged in 68 to the same maximum as from
+    # the unrounded start
+    res = pb._solve(x0, warm=False)
     if not res.success:
-        res = pb._solve(x0, warm=False)
+        res = pb._solve(x0, warm=True)
     x = res.aux["x"]
     v = float(x[pb.blocks["vslew"]][0] * SLEW_UNIT)
     v_req = (1 + req.slew_margin) * req.large_step_m / req.step_settling_max_s

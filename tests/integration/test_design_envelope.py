@@ -210,11 +210,15 @@ def test_default_envelope_sizing_and_nonlinear_verification():
     assert len(st[0]["corners"]) == 1 and len(st[1]["corners"]) == 3 and st[1]["slew_fraction"] is None
     assert len(st[-1]["corners"]) == 16 and st[-1]["slew_fraction"] == res.aux["slew_fraction"]
     assert [s["slew_fraction"] for s in st[2:-1]] == list(SLEW_CONTINUATION[:len(st) - 3])
+    # with the supply pipe bore a variable the continuation reaches the full slew requirement (it stopped at
+    # λ = 0.75 with the bore fixed at 1.2 mm) and the optimum verifies at every corner, the cold large step too
+    assert res.aux["slew_fraction"] == 1.0 and "slew_limit" not in res.aux
     ver = verify(prob, res, run_nonlinear=True)
     assert all(c["passed"] for c in ver["checks"]), [c for c in ver["checks"] if not c["passed"]]
     assert ver["nonlinear_completed"]
     assert len(ver["corners"]) == 16
     assert all(not c["limit_cycle"] for c in ver["corners"] if c["corner"]["temperature_c"] > 0)
+    assert ver["verified"], [f["name"] for f in ver["failing"]]
 
 
 # ---- the large-step slew constraint (issue 11, gap 1) ------------------------------------------------
@@ -300,3 +304,91 @@ def test_bandwidth_objective_over_the_default_envelope_converges_and_verifies():
     ver = verify(prob, res, run_nonlinear=False)
     bws = [c["regimes"]["sliding"]["bandwidth_hz"] for c in ver["corners"]]
     assert min(bws) >= f_bw * 0.99, (min(bws), f_bw)
+
+
+# ---- the max-slew-speed NLP (issue 11 items 4–5: what limits the cold large step) --------------------------
+
+# the envelope optimum with the slew continuation stopped at λ = 0.75 (fixed start; D_pipe at the thesis's 1.2 mm)
+SLEW_START = {"D_piston": 0.0122662, "d_rod": 0.00395612, "L_la": 0.00337924, "K_spring": 100.0,
+              "F_spring0": 25.6512, "d_jet": 0.000205831, "K_p": 34.5609, "K_i": 280.698}
+
+
+def _cold_req(d_pipe_free):
+    r = load_requirements()
+    r.corners = [COLD]
+    if not d_pipe_free:
+        r.variables = [v for v in r.variables if v != "D_pipe"]
+    return r
+
+
+@pytest.fixture(scope="module")
+def max_slew_fixed_pipe():
+    from design.problem import max_slew_speed
+    return max_slew_speed(_cold_req(False), 0, corners=[0], start=SLEW_START)
+
+
+def test_max_slew_speed_with_the_thesis_supply_pipe_misses_the_cold_step(max_slew_fixed_pipe):
+    """Every other variable free (incl. d_jet, K_p, K_i), the 1.2 mm supply pipe fixed: at −40 °C 17/0.7 MPa
+    no design reaches the 8.25 mm/s the 0.2 s step is sized for. The maximum (6.86 mm/s) is held by the stall
+    force (a smaller bore would be faster), the seal/recentring preload and the buckling of the rod; the pipe's
+    laminar loss leaves 7.98 of the 17 MPa at the nozzle. The second formulation (Newton slew solver, sliding
+    model) agrees on the max-slew design, and its simulated 1.5 mm step settles in ≈ 199 ms (the speed at the
+    end position is the slowest of the step: less than step/speed)."""
+    from design.problem import SizingProblem, large_step_settling
+    out = max_slew_fixed_pipe
+    assert out["success"], out["status"]
+    assert out["speed_m_s"] == pytest.approx(6.86e-3, rel=0.01)
+    assert not out["reaches"] and out["required_m_s"] == pytest.approx(1.1 * 1.5e-3 / 0.2)
+    act = {a["name"] for a in out["active"]}
+    assert {"stall_force", "large_step_slew", "recentring"} <= act and "bound:D_pipe" not in act
+    assert out["nozzle_pressure_pa"] == pytest.approx(7.98e6, rel=0.02)
+    assert out["nozzle_fraction"] < 0.5
+    prob = SizingProblem(_cold_req(False))
+    x = prob.initial_guess(np.array([out["design"][n] / REG[n].value for n in prob.names]))
+    assert float(prob.slew_speeds(x)[0]) == pytest.approx(out["speed_m_s"], rel=1e-3)
+    ts = large_step_settling(prob.corner_params(x[prob.blocks["d"]], 0), prob.corner_conditions[0],
+                             prob.model_options("rest"), 1.5e-3)
+    assert ts is not None and ts == pytest.approx(0.199, rel=0.05) and ts < out["step_time_s"]
+
+
+def test_max_slew_speed_with_the_pipe_bore_free_is_an_order_higher():
+    """With D_pipe a design variable (bounds [0.6, 2.4] mm of the default requirements) the same NLP reaches
+    ≈ 114 mm/s: the bore goes to its upper bound and the nozzle keeps ≈ 91 % of the supply -- the pipe is what
+    limited the slew; the inlet-flow limit now binds at the corner instead."""
+    from design.problem import max_slew_speed
+    out = max_slew_speed(_cold_req(True), 0, corners=[0], start=SLEW_START)
+    assert out["success"] and out["reaches"]
+    assert out["speed_m_s"] == pytest.approx(0.114, rel=0.02)
+    act = {a["name"] for a in out["active"]}
+    assert {"bound:D_pipe", "inlet_flow", "large_step_slew"} <= act
+    assert out["design"]["D_pipe"] == pytest.approx(2.4e-3, rel=1e-6)
+    assert out["nozzle_fraction"] == pytest.approx(0.906, abs=0.01)
+
+
+def test_unreachable_slew_is_reported_infeasible_with_its_corner_and_limits(max_slew_fixed_pipe):
+    from ehsa.cli.size import slew_infeasible_text
+    lim = dict(max_slew_fixed_pipe, settling_s=0.199)
+    txt = slew_infeasible_text(lim, _cold_req(False))
+    assert txt.startswith("infeasible: the 1.5 mm step in 0.2 s needs a slew speed of 8.25 mm/s at corner 1 ")
+    assert "is 6.86 mm/s" in txt and "199 ms" in txt
+    assert "stall_force at 1: 83282 -40 °C 17/0.7 MPa" in txt and "recentring" in txt
+    assert "nozzle 7.98 MPa (47 % of the supply)" in txt
+
+
+@pytest.mark.slow
+def test_size_with_the_thesis_pipe_reports_the_cold_slew_infeasible(tmp_path, capsys):
+    """The two-corner envelope with D_pipe fixed at 1.2 mm: the slew continuation stops short, the max-slew NLP
+    confirms no design reaches the required speed, and ``ehsa size`` says so (exit 1, corner, limits)."""
+    f = tmp_path / "req.toml"
+    f.write_text(SMALL_ENVELOPE.replace('optional = ["d_jet", "K_p", "K_i", "D_pipe"]',
+                                        'optional = ["d_jet", "K_p", "K_i"]'))
+    assert "D_pipe" not in load_requirements(f).variables
+    rc = main(["size", "--requirements", str(f), "--no-nonlinear", "--out", str(tmp_path / "o")])
+    cap = capsys.readouterr()
+    assert rc == 1
+    line = [ln for ln in cap.err.splitlines() if "infeasible" in ln]
+    assert len(line) == 1 and "at corner 1 (83282 -40 °C 17/0.7 MPa)" in line[0] and "8.25 mm/s" in line[0]
+    assert "stall_force at 1: 83282 -40 °C 17/0.7 MPa" in line[0] and "left at the nozzle" in line[0]
+    summary = json.loads((tmp_path / "o" / "size.json").read_text())
+    lim = summary["slew_limit"]
+    assert not lim["reaches"] and lim["speed_m_s"] < 8.25e-3 and lim["settling_s"] > 0.2
