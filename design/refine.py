@@ -12,7 +12,11 @@ NLP and solves again, until it verifies, a round adds nothing new, or the rounds
 * a 1.5 mm step that does not settle in time at corner k: the NLP's large-step slew constraint there (rod
   speed at full jet-pipe deflection ≥ (1 + m_k)·step/settling time) is tightened from the measured time,
   1 + m_k ← (1 + m_k)·max(1.05, 1.05·t_measured/t_max) -- unless the NLP's slew continuation did not reach the
-  full requirement (then the step is reported as out of the NLP's reach, with the fraction it reached);
+  full requirement (then the step is reported as out of the NLP's reach, with the fraction it reached and the
+  max-slew-speed NLP's answer), or the step is not slew-limited (slew time < ``SLEW_LIMITED``·measured: the
+  rod arrives early and the proportional error creeps out through the integrator), then the integral-time
+  limit T_i ≤ ``integral_time_max_s`` is tightened to max(0.5, 0.9·t_max/t_measured) of itself (with K_p or
+  K_i a design variable);
 * anything else (a margin the NLP imposed but the analysis code measures at another crossing, a large step
   that does not settle — a large-signal rate limit —, a force within tolerance) cannot be added: it is
   reported with the reason, and the optimum stays unverified.
@@ -25,6 +29,10 @@ from .problem import SizingProblem
 from .verify import verify
 
 GM_STEP_DB = 1.0
+# a large step is slew-limited when the NLP's slew time (step/slew speed) is at least this fraction of the
+# measured settling time (the cold steps at the thesis's supply pipe: 0.9–1.1); below it the tail after the slew
+# (the proportional error creeping out through the integrator) sets the settling
+SLEW_LIMITED = 0.5
 
 
 def _slew_limit_note(lim):
@@ -48,6 +56,7 @@ def _actions(problem, result, ver, extra, req, slew=None):
     actions, unfixable = [], []
     bw_target = result.aux.get("bandwidth_target_hz", req.bandwidth_hz)
     lc = False
+    ti_new = None
     for c in ver["corners"]:
         k = c["index"]
         for chk in c["checks"]:
@@ -84,6 +93,17 @@ def _actions(problem, result, ver, extra, req, slew=None):
                         f"{row.get('slew_speed_m_s', float('nan')) * 1e3:.2f} mm/s, i.e. "
                         f"{(t_pred or float('nan')) * 1e3:.0f} ms for the step"
                         + _slew_limit_note(result.aux.get("slew_limit")))
+                elif (t_meas is not None and t_pred is not None and t_pred < SLEW_LIMITED * t_meas
+                      and ("K_p" in problem.names or "K_i" in problem.names)):
+                    # not slew-limited: the rod arrives within a fraction of the time and the proportional
+                    # error left by the springs and the seal creeps out through the integrator -- a tail
+                    # ∝ T_i = K_p/K_i, so the integral-time limit is tightened (once per round)
+                    if ti_new is None:
+                        ti_new = req.integral_time_max_s * max(0.5, 0.9 * t_max / t_meas)
+                        actions.append(f"large step at corner {k + 1} ({c['corner']['label']}) took "
+                                       f"{t_meas * 1e3:.0f} ms but its slew only {t_pred * 1e3:.0f} ms (the "
+                                       f"integrator's tail): integral_time_max_s {req.integral_time_max_s:.3g} → "
+                                       f"{ti_new:.3g} s")
                 else:
                     m_old = problem.slew_margin(k)
                     fac = max(1.05, 1.05 * (t_meas / t_max if t_meas is not None else 2.0))
@@ -100,8 +120,10 @@ def _actions(problem, result, ver, extra, req, slew=None):
     for chk in ver["checks"]:
         if chk.get("corner") is None and not chk["passed"]:
             unfixable.append(f"{chk['name']} = {chk['value']!r} ({chk['requirement']})")
-    if lc:
+    if lc or ti_new is not None:
         req2 = copy.deepcopy(req)
+    if ti_new is not None:
+        req2.integral_time_max_s = ti_new
     if lc:
         req2.gain_margin_db = req.gain_margin_db + GM_STEP_DB
         actions.append(f"limit cycle: gain margin raised to {req2.gain_margin_db:g} dB at every corner")

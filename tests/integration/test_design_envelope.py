@@ -291,6 +291,28 @@ def test_refine_tightens_the_slew_at_a_slow_corner_or_says_why_not():
     assert "0.75" in unfixable[0] and "300 ms" in unfixable[0] and "200 ms" in unfixable[0]
 
 
+def test_refine_tightens_the_integral_time_when_the_step_is_not_slew_limited():
+    """The rod arrives in 26 ms (slew time) but the step settles only at 250 ms: the integrator's tail, not the
+    slew, is what is slow -- the integral-time limit is tightened (0.9·0.2/0.25 of itself), the slew margin
+    left alone; with the gains fixed there is nothing to tighten and the slew margin is raised as before."""
+    from types import SimpleNamespace
+    from design.refine import _actions
+    req = load_requirements()
+    prob = SimpleNamespace(objective="mass", names=["D_piston", "K_p", "K_i"], slew_margin=lambda k: 0.1)
+    ver = {"corners": [{"index": 0, "corner": {"label": "cold"}, "checks": [],
+                        "nonlinear": [dict(id="large_step_settling", passed=False, value=0.25, requirement="")]}],
+           "checks": []}
+    res = SimpleNamespace(aux={"corners": [{"slew_time_s": 0.026, "slew_speed_m_s": 58e-3}], "slew_fraction": 1.0,
+                               "bandwidth_target_hz": 30.0})
+    _, req2, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
+    assert not slew and not unfixable and len(actions) == 1 and "integrator" in actions[0]
+    assert req2.integral_time_max_s == pytest.approx(req.integral_time_max_s * 0.9 * 0.2 / 0.25)
+    assert req.integral_time_max_s == 0.2          # the caller's requirements are not modified
+    prob.names = ["D_piston"]
+    _, req3, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
+    assert slew[0] == pytest.approx(1.1 * 1.05 * 0.25 / 0.2 - 1) and req3.integral_time_max_s == 0.2
+
+
 @pytest.mark.slow
 def test_bandwidth_objective_over_the_default_envelope_converges_and_verifies():
     """Gap 2 of issue 11: `--objective bandwidth` over the 16 default corners ran out of iterations; it now
