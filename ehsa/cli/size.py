@@ -127,6 +127,13 @@ def run(args) -> int:
     req = load_requirements(args.requirements)
     if args.single_point:
         req.corners = []
+        if "D_pipe" in req.variables:
+            # the supply pipe bore is sized for the cold corners' flow; at the operating point alone it only
+            # duplicates the nozzle's throttling of the inlet flow (a flat direction: the bandwidth objective
+            # then runs out of iterations), so it stays at its parameter value there
+            req.variables = [v for v in req.variables if v != "D_pipe"]
+            message("single point: D_pipe (sized for the cold corners' supply flow) is held at its parameter value",
+                    args)
     n_c = len(req.envelope())
     message(f"solving ({args.objective}, {len(req.variables)} design variables, {n_c} corner(s), regimes "
             f"{'/'.join(req.regimes())}) ...", args)

@@ -15,6 +15,9 @@ def req():
     """The shipped requirements at the nominal operating point alone (the envelope: test_design_envelope.py)."""
     r = load_requirements()
     r.corners = []
+    # as `ehsa size --single-point`: D_pipe (sized for the cold corners' supply flow) held at its value -- at
+    # 20 °C alone it only duplicates the nozzle's throttling (the bandwidth objective then ran out of iterations)
+    r.variables = [v for v in r.variables if v != "D_pipe"]
     return r
 
 
