@@ -902,6 +902,12 @@ class SizingProblem:
         def sub_problem(cs, lam, final=False):
             r1 = copy.copy(self.req)
             r1.corners = list(cs)
+            if cs == [nominal] and "D_pipe" in self.names:
+                # the supply pipe bore is sized for the cold corners' flow; at the operating point alone it only
+                # duplicates the nozzle's throttling (a flat direction the stage wandered along: 121 instead of
+                # 18 iterations, and the next stage failed), so the nominal stage holds it at its value
+                v0 = float(self.params0["D_pipe"])
+                r1.bounds = dict(self.req.bounds, D_pipe=(v0, v0))
             extra = {i: self.extra_bandwidth[self.corners.index(c)] for i, c in enumerate(cs)
                      if c in self.corners and self.corners.index(c) in self.extra_bandwidth}
             # the stages find a feasible design at the fixed target (for the bandwidth objective: the mass
