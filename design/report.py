@@ -105,6 +105,8 @@ def write_design_report(out, summary: dict, thesis_summary: dict, figures=()):
     lines += ["", "## Verification: failed checks", ""]
     fails = summary["verification"]["failing"]
     lines += [f"- {f['name']}" for f in fails] if fails else ["none"]
+    if summary.get("infeasible"):
+        lines += ["", "## Infeasible requirement", "", summary["infeasible"]]
     if summary.get("refine"):
         lines += ["", "## Refinement rounds", ""]
         lines += [f"- round {r['round']}: {r['action']}" for r in summary["refine"]]
