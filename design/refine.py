@@ -15,8 +15,8 @@ NLP and solves again, until it verifies, a round adds nothing new, or the rounds
   full requirement (then the step is reported as out of the NLP's reach, with the fraction it reached and the
   max-slew-speed NLP's answer), or the step is not slew-limited (slew time < ``SLEW_LIMITED``·measured: the
   rod arrives early and the proportional error creeps out through the integrator), then the integral-time
-  limit T_i ≤ ``integral_time_max_s`` is tightened to max(0.5, 0.9·t_max/t_measured) of itself (with K_p or
-  K_i a design variable);
+  limit T_i ≤ ``integral_time_max_s`` is set to max(0.5, 0.8·t_max/t_measured) of the design's T_i = K_p/K_i
+  (with K_p or K_i a design variable);
 * anything else (a margin the NLP imposed but the analysis code measures at another crossing, a large step
   that does not settle — a large-signal rate limit —, a force within tolerance) cannot be added: it is
   reported with the reason, and the optimum stays unverified.
@@ -99,7 +99,12 @@ def _actions(problem, result, ver, extra, req, slew=None):
                     # error left by the springs and the seal creeps out through the integrator -- a tail
                     # ∝ T_i = K_p/K_i, so the integral-time limit is tightened (once per round)
                     if ti_new is None:
-                        ti_new = req.integral_time_max_s * max(0.5, 0.9 * t_max / t_meas)
+                        # from the design's own T_i (the limit need not be active: K_p, K_i are not unique);
+                        # at −40 °C 17/0.7 MPa 1.3 × K_i took a 207 ms step to 166 ms, 1.2 × K_p to 218 ms
+                        ps = getattr(result, "params", None)
+                        ti = req.integral_time_max_s if ps is None else min(req.integral_time_max_s,
+                                                                            float(ps["K_p"]) / float(ps["K_i"]))
+                        ti_new = ti * max(0.5, 0.8 * t_max / t_meas)
                         actions.append(f"large step at corner {k + 1} ({c['corner']['label']}) took "
                                        f"{t_meas * 1e3:.0f} ms but its slew only {t_pred * 1e3:.0f} ms (the "
                                        f"integrator's tail): integral_time_max_s {req.integral_time_max_s:.3g} → "

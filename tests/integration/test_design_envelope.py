@@ -293,7 +293,7 @@ def test_refine_tightens_the_slew_at_a_slow_corner_or_says_why_not():
 
 def test_refine_tightens_the_integral_time_when_the_step_is_not_slew_limited():
     """The rod arrives in 26 ms (slew time) but the step settles only at 250 ms: the integrator's tail, not the
-    slew, is what is slow -- the integral-time limit is tightened (0.9·0.2/0.25 of itself), the slew margin
+    slew, is what is slow -- the integral-time limit is set to 0.8·0.2/0.25 of the design's T_i, the slew margin
     left alone; with the gains fixed there is nothing to tighten and the slew margin is raised as before."""
     from types import SimpleNamespace
     from design.refine import _actions
@@ -306,7 +306,11 @@ def test_refine_tightens_the_integral_time_when_the_step_is_not_slew_limited():
                                "bandwidth_target_hz": 30.0})
     _, req2, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
     assert not slew and not unfixable and len(actions) == 1 and "integrator" in actions[0]
-    assert req2.integral_time_max_s == pytest.approx(req.integral_time_max_s * 0.9 * 0.2 / 0.25)
+    assert req2.integral_time_max_s == pytest.approx(req.integral_time_max_s * 0.8 * 0.2 / 0.25)
+    res.params = {"K_p": 30.0, "K_i": 200.0}       # the design's own T_i = 0.15 s (below the 0.2 s limit)
+    _, req2, actions, _, _ = _actions(prob, res, ver, {}, req)
+    assert req2.integral_time_max_s == pytest.approx(0.15 * 0.8 * 0.2 / 0.25)
+    del res.params
     assert req.integral_time_max_s == 0.2          # the caller's requirements are not modified
     prob.names = ["D_piston"]
     _, req3, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
