@@ -61,7 +61,19 @@ def blocked_load_pressure(x_jp: float, conditions: Conditions | None = None, par
     ok = np.isfinite(q)
     idx = np.nonzero(ok[:-1] & ok[1:] & (np.sign(q[:-1]) != np.sign(q[1:])))[0]
     if len(idx) == 0:
-        return float("nan")
+        # the continuation in p_load can fail just past the zero of the load flow (a 7 mm bore at 135 °C: q fell
+        # to 0.4 % of its blocked-free value, then no convergence): the same continuation with the step after
+        # the last converged point split in ten
+        bad = np.nonzero(ok[:-1] & ~ok[1:])[0]
+        if len(bad) == 0:
+            return float("nan")
+        k = bad[0]
+        grid = np.concatenate([grid[:k + 1], np.linspace(grid[k], grid[k + 1], 11)[1:]])
+        q = load_flow(x_jp, grid, conditions, params, n_jet_pipes, model_options)["q_load"]
+        ok = np.isfinite(q)
+        idx = np.nonzero(ok[:-1] & ok[1:] & (np.sign(q[:-1]) != np.sign(q[1:])))[0]
+        if len(idx) == 0:
+            return float("nan")
     k = idx[0]
     return float(grid[k] - q[k] * (grid[k + 1] - grid[k]) / (q[k + 1] - q[k]))
 
