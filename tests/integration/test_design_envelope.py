@@ -418,3 +418,19 @@ def test_size_with_the_thesis_pipe_reports_the_cold_slew_infeasible(tmp_path, ca
     summary = json.loads((tmp_path / "o" / "size.json").read_text())
     lim = summary["slew_limit"]
     assert not lim["reaches"] and lim["speed_m_s"] < 8.25e-3 and lim["settling_s"] > 0.2
+
+
+def test_stall_force_by_the_static_solver_past_a_failed_continuation_step():
+    """The refined default optimum (7 mm bore, 2.4 mm supply pipe) at 135 °C 17/0.7 MPa: the static solver's
+    load-pressure continuation failed on the step just past the zero of the load flow and verify got NaN; with
+    that step subdivided it finds the blocked-load force the NLP imposes (242 N; an independent solve)."""
+    from analysis.static import blocked_load_pressure
+    from ehsa_sym import actuator
+    from ehsa_sym.parameters import ParameterSet
+    d = {"D_piston": 0.00704674, "d_rod": 0.00304674, "L_la": 0.00935364, "K_spring": 1896.36,
+         "F_spring0": 44.9035, "d_jet": 0.000223071, "K_p": 23.0822, "K_i": 281.185, "D_pipe": 0.0024}
+    cond = Corner(temperature=408.15, supply_pressure=17e6, return_pressure=0.7e6).conditions()
+    ps = cond.apply(ParameterSet().with_values(**d))
+    dp = blocked_load_pressure(ps["x_jp_max"], cond, ps, p_max=0.6 * ps["p_s"],
+                               model_options={"include_load": True, "springs": "caged"})
+    assert dp * float(actuator.piston_area(ps)) == pytest.approx(241.8, rel=0.01)
