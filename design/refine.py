@@ -167,5 +167,8 @@ def size_and_verify(req, objective="mass", springs="caged", params=None, refine=
         ver = verify(problem, result, run_nonlinear=run_nonlinear, progress=progress) if result.success else None
     why = []
     if ver is not None and not ver["verified"]:
-        why = _actions(problem, result, ver, extra, cur_req, slew)[3] or [f["name"] for f in ver["failing"]]
+        _, _, acts, unfix, _ = _actions(problem, result, ver, extra, cur_req, slew)
+        why = unfix + ([f"{', '.join(f['name'] for f in ver['failing'])}: a --refine round would add: "
+                        f"{'; '.join(acts)}"] if acts else [])
+        why = why or [f["name"] for f in ver["failing"]]
     return {"problem": problem, "result": result, "verification": ver, "rounds": rounds, "why_not": why}

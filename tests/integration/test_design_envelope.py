@@ -304,6 +304,7 @@ def test_refine_tightens_the_integral_time_when_the_step_is_not_slew_limited():
            "checks": []}
     res = SimpleNamespace(aux={"corners": [{"slew_time_s": 0.026, "slew_speed_m_s": 58e-3}], "slew_fraction": 1.0,
                                "bandwidth_target_hz": 30.0})
+    req.integral_time_max_s = 0.2
     _, req2, actions, unfixable, slew = _actions(prob, res, ver, {}, req)
     assert not slew and not unfixable and len(actions) == 1 and "integrator" in actions[0]
     assert req2.integral_time_max_s == pytest.approx(req.integral_time_max_s * 0.8 * 0.2 / 0.25)
