@@ -1047,7 +1047,15 @@ class SizingProblem:
                                          multiplier=float(lam_x[j]), active=True))
         m, vol, stall, q, ff, frec, fb = (float(v) for v in self.report_fn(x))
         stall_c, q_c, fslew_c = (np.array(v).ravel() for v in self.corner_fn(x))
-        slew_c = self.slew_speeds(x)
+        try:
+            params = self.params_of(x[:nd])
+            slew_c = self.slew_speeds(x)
+        except ValueError:
+            # a failed solve's last iterate can leave the physical parameter ranges (e.g. the bore below the
+            # rod at an infeasible flow limit): reported as such, not raised -- the caller names the violations
+            if st.get("success", False):
+                raise
+            params, slew_c = None, np.full(len(self.corners), math.nan)
         per_corner = []
         for k, c in enumerate(self.corners):
             lay = self.layout["corners"][k]
@@ -1080,7 +1088,7 @@ class SizingProblem:
                  "model_evaluations": {k[7:]: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         return SizingResult(status=st.get("return_status", "unknown"), success=bool(st.get("success", False)),
                             iterations=int(st.get("iter_count", -1)), objective=self.objective,
-                            objective_value=float(sol["f"]), design=design, params=self.params_of(x[:nd]),
+                            objective_value=float(sol["f"]), design=design, params=params,
                             constraints=cons, aux=aux, solve_time=dt, stats=stats)
 
 
