@@ -12,7 +12,11 @@ NLP and solves again, until it verifies, a round adds nothing new, or the rounds
 * a 1.5 mm step that does not settle in time at corner k: the NLP's large-step slew constraint there (rod
   speed at full jet-pipe deflection ≥ (1 + m_k)·step/settling time) is tightened from the measured time,
   1 + m_k ← (1 + m_k)·max(1.05, 1.05·t_measured/t_max) -- unless the NLP's slew continuation did not reach the
-  full requirement (then the step is reported as out of the NLP's reach, with the fraction it reached);
+  full requirement (then the step is reported as out of the NLP's reach, with the fraction it reached and the
+  max-slew-speed NLP's answer), or the step is not slew-limited (slew time < ``SLEW_LIMITED``·measured: the
+  rod arrives early and the proportional error creeps out through the integrator), then the integral-time
+  limit T_i ≤ ``integral_time_max_s`` is set to max(0.5, 0.8·t_max/t_measured) of the design's T_i = K_p/K_i
+  (with K_p or K_i a design variable);
 * anything else (a margin the NLP imposed but the analysis code measures at another crossing, a large step
   that does not settle — a large-signal rate limit —, a force within tolerance) cannot be added: it is
   reported with the reason, and the optimum stays unverified.
@@ -25,6 +29,21 @@ from .problem import SizingProblem
 from .verify import verify
 
 GM_STEP_DB = 1.0
+# a large step is slew-limited when the NLP's slew time (step/slew speed) is at least this fraction of the
+# measured settling time (the cold steps at the thesis's supply pipe: 0.9–1.1); below it the tail after the slew
+# (the proportional error creeping out through the integrator) sets the settling
+SLEW_LIMITED = 0.5
+
+
+def _slew_limit_note(lim):
+    """What the max-slew-speed NLP found (``result.aux["slew_limit"]``), as a clause of the why-not text."""
+    if not lim:
+        return ""
+    bind = sorted({a["name"] + (f"@{a['corner'] + 1}" if a.get("corner") is not None else "")
+                   for a in lim["active"] if a["name"] != "large_step_slew"})
+    return (f"; the max-slew-speed NLP reaches at most {lim['speed_m_s'] * 1e3:.2f} mm/s at corner {lim['corner'] + 1} "
+            f"({'enough' if lim['reaches'] else 'short of the ' + format(lim['required_m_s'] * 1e3, '.2f') + ' mm/s required'}"
+            f"; binding {', '.join(bind) or 'none'}; nozzle at {lim['nozzle_pressure_pa'] / 1e6:.2f} MPa)")
 
 
 def _actions(problem, result, ver, extra, req, slew=None):
@@ -37,6 +56,7 @@ def _actions(problem, result, ver, extra, req, slew=None):
     actions, unfixable = [], []
     bw_target = result.aux.get("bandwidth_target_hz", req.bandwidth_hz)
     lc = False
+    ti_new = None
     for c in ver["corners"]:
         k = c["index"]
         for chk in c["checks"]:
@@ -71,7 +91,24 @@ def _actions(problem, result, ver, extra, req, slew=None):
                         f"{0 if lam is None else lam:.2f} of the required rod speed at the key corners (the next "
                         f"continuation step did not converge): slew at full jet-pipe deflection "
                         f"{row.get('slew_speed_m_s', float('nan')) * 1e3:.2f} mm/s, i.e. "
-                        f"{(t_pred or float('nan')) * 1e3:.0f} ms for the step")
+                        f"{(t_pred or float('nan')) * 1e3:.0f} ms for the step"
+                        + _slew_limit_note(result.aux.get("slew_limit")))
+                elif (t_meas is not None and t_pred is not None and t_pred < SLEW_LIMITED * t_meas
+                      and ("K_p" in problem.names or "K_i" in problem.names)):
+                    # not slew-limited: the rod arrives within a fraction of the time and the proportional
+                    # error left by the springs and the seal creeps out through the integrator -- a tail
+                    # ∝ T_i = K_p/K_i, so the integral-time limit is tightened (once per round)
+                    if ti_new is None:
+                        # from the design's own T_i (the limit need not be active: K_p, K_i are not unique);
+                        # at −40 °C 17/0.7 MPa 1.3 × K_i took a 207 ms step to 166 ms, 1.2 × K_p to 218 ms
+                        ps = getattr(result, "params", None)
+                        ti = req.integral_time_max_s if ps is None else min(req.integral_time_max_s,
+                                                                            float(ps["K_p"]) / float(ps["K_i"]))
+                        ti_new = ti * max(0.5, 0.8 * t_max / t_meas)
+                        actions.append(f"large step at corner {k + 1} ({c['corner']['label']}) took "
+                                       f"{t_meas * 1e3:.0f} ms but its slew only {t_pred * 1e3:.0f} ms (the "
+                                       f"integrator's tail): integral_time_max_s {req.integral_time_max_s:.3g} → "
+                                       f"{ti_new:.3g} s")
                 else:
                     m_old = problem.slew_margin(k)
                     fac = max(1.05, 1.05 * (t_meas / t_max if t_meas is not None else 2.0))
@@ -88,8 +125,10 @@ def _actions(problem, result, ver, extra, req, slew=None):
     for chk in ver["checks"]:
         if chk.get("corner") is None and not chk["passed"]:
             unfixable.append(f"{chk['name']} = {chk['value']!r} ({chk['requirement']})")
-    if lc:
+    if lc or ti_new is not None:
         req2 = copy.deepcopy(req)
+    if ti_new is not None:
+        req2.integral_time_max_s = ti_new
     if lc:
         req2.gain_margin_db = req.gain_margin_db + GM_STEP_DB
         actions.append(f"limit cycle: gain margin raised to {req2.gain_margin_db:g} dB at every corner")
@@ -137,5 +176,8 @@ def size_and_verify(req, objective="mass", springs="caged", params=None, refine=
         ver = verify(problem, result, run_nonlinear=run_nonlinear, progress=progress) if result.success else None
     why = []
     if ver is not None and not ver["verified"]:
-        why = _actions(problem, result, ver, extra, cur_req, slew)[3] or [f["name"] for f in ver["failing"]]
+        _, _, acts, unfix, _ = _actions(problem, result, ver, extra, cur_req, slew)
+        why = unfix + ([f"{', '.join(f['name'] for f in ver['failing'])}: a --refine round would add: "
+                        f"{'; '.join(acts)}"] if acts else [])
+        why = why or [f["name"] for f in ver["failing"]]
     return {"problem": problem, "result": result, "verification": ver, "rounds": rounds, "why_not": why}
