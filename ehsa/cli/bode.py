@@ -135,13 +135,7 @@ def linear_analysis(loop, cond, params, x_set=0.0, regime="rest"):
         from analysis.sliding_check import sliding_loops
         s = sliding_loops(cond, params)
         T, L = s["closed"], s["open"]
-        mT, mL = analyse(T, loop=False), analyse(L, loop=True)
-        d = mL.to_dict()
-        for k in ("bandwidth_hz", "bandwidth_first_hz", "bandwidth_crossings_hz", "resonance_peak_db",
-                  "resonance_hz", "peaks", "dc_gain"):
-            d[k] = mT.to_dict()[k]
-        d["poles"] = (mT if loop == "closed" else mL).poles
-        d["closed_loop_stable"] = mT.stable_poles
+        d = _loop_figures(analyse(T, loop=False), analyse(L, loop=True), loop)
         d["sliding_point"] = {"point": s["point"], "note": s["note"],
                               "ramp_speed_m_per_s": s["rate"] if s["point"] == "moving" else None,
                               "state": s["moving_point"]}
@@ -157,15 +151,20 @@ def linear_analysis(loop, cond, params, x_set=0.0, regime="rest"):
         d.update(_jet_pipe_requirement(J))
         return J, d, None
     L = open_loop(op=operating_point(cond, params, x_set=x_set, drive="open", model_options=opts), regime=regime)
-    mL = analyse(L, loop=True)
+    d = _loop_figures(mT, analyse(L, loop=True), loop)
+    return (T if loop == "closed" else L), d, op_cl
+
+
+def _loop_figures(mT, mL, loop):
+    """Margins of the open loop; bandwidth and resonance always from the closed loop; poles of the plotted loop."""
     d = mL.to_dict()
-    # bandwidth and resonance always from the closed loop; poles of the plotted loop
+    dT = mT.to_dict()
     for k in ("bandwidth_hz", "bandwidth_first_hz", "bandwidth_crossings_hz", "resonance_peak_db",
               "resonance_hz", "peaks", "dc_gain"):
-        d[k] = mT.to_dict()[k]
+        d[k] = dT[k]
     d["poles"] = (mT if loop == "closed" else mL).poles
     d["closed_loop_stable"] = mT.stable_poles
-    return (T if loop == "closed" else L), d, op_cl
+    return d
 
 
 def describing_analysis(loop, cond, params, amplitude, f_min, f_max):
