@@ -45,6 +45,8 @@ import time
 import casadi as ca
 import numpy as np
 
+from .problem import _F_UNIT_HZ, _W_UNIT, freq_response, margin_constraints
+
 DF_REGIME = "describing"
 #: highest odd harmonic of the balance used for the NLP's gains and for the verification (fundamental only)
 HARMONICS = 1
@@ -167,7 +169,6 @@ def add_margin_constraints(problem, k, corner, add, var, lay, w_rest, p_rest):
     gain and phase crossovers as variables (``wc_describing<A>V_k``, ``w180_...``, in units of 100 Hz) and
     the PM/GM constraints on the quasi-linear rest open loop with the gains interpolated at each crossover.
     Corners without a table (round 0, or a continuation stage at a corner set without one) get none."""
-    from .problem import _W_UNIT, freq_response
     req = problem.req
     if DF_REGIME not in req.regimes_margins:
         return
@@ -186,18 +187,11 @@ def add_margin_constraints(problem, k, corner, add, var, lay, w_rest, p_rest):
         w180 = var(f"w180_{rg}_{k}", 1)
 
         def loop_at(wv):
-            lf = ca.fmin(ca.fmax(ca.log10(wv * 100.0), lo), hi)
+            lf = ca.fmin(ca.fmax(ca.log10(wv * _F_UNIT_HZ), lo), hi)
             pdf = substituted(p_rest, names, ip["sigma0"](lf), ip["sigma1"](lf), ip["k_s"](lf))
             A, B, C, D = lin(w_rest, pdf)
             return freq_response(A, B, C, D, wv * _W_UNIT)
-        re_c, im_c = loop_at(wc)
-        add(re_c * re_c + im_c * im_c, 1.0, 1.0, f"gain_crossover:{rg}", k)
-        add(im_c, -ca.inf, 0.0, f"crossover_phase_quadrant:{rg}", k)
-        add(re_c, -math.cos(math.radians(req.phase_margin_deg)), ca.inf, f"phase_margin:{rg}", k)
-        re_p, im_p = loop_at(w180)
-        add(im_p, 0.0, 0.0, f"phase_crossover:{rg}", k)
-        add(re_p, -10 ** (-req.gain_margin_db / 20), -1e-6, f"gain_margin:{rg}", k)
-        add(w180 - 1.05 * wc, 0.0, ca.inf, f"crossover_order:{rg}", k)
+        margin_constraints(add, loop_at, wc, w180, req, rg, k)
         lay[f"wc_{rg}"] = f"wc_{rg}_{k}"
         lay[f"w180_{rg}"] = f"w180_{rg}_{k}"
 
@@ -210,8 +204,8 @@ def initial_crossovers(problem, x0):
         for a, tab in getattr(req, "describing_gains", {}).get(corner, {}).items():
             rg = regime_label(a)
             if f"wc_{rg}" in lay:
-                x0[problem.blocks[lay[f"wc_{rg}"]]] = tab["fc_hz"] / 100.0
-                x0[problem.blocks[lay[f"w180_{rg}"]]] = tab["f180_hz"] / 100.0
+                x0[problem.blocks[lay[f"wc_{rg}"]]] = tab["fc_hz"] / _F_UNIT_HZ
+                x0[problem.blocks[lay[f"w180_{rg}"]]] = tab["f180_hz"] / _F_UNIT_HZ
     return x0
 
 
@@ -237,7 +231,7 @@ def nlp_margins(problem, x) -> list:
             tab = tables[float(a)]
             row = {"corner": k, "label": corner.label, "amplitude_v": float(a)}
             for key, role in ((f"wc_{rg}", "gain"), (f"w180_{rg}", "phase")):
-                f = float(x[problem.blocks[lay[key]]][0] * 100.0)
+                f = float(x[problem.blocks[lay[key]]][0] * _F_UNIT_HZ)
                 g = table_at(tab, f)
                 A, B, C, D = (np.array(ca.DM(M)) for M in problem._lin_fn(mo, "v_err_in", "v_fb")(
                     w, substituted(pv, names, g["sigma0"], g["sigma1"], g["k_s"])))

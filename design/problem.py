@@ -61,7 +61,8 @@ BW_GRID = (0.02, 0.1, 0.3, 0.5, 0.7, 0.85, 1.0)
 # |T| cannot dip below −3 dB between them unnoticed by more than the verification tolerance (the 7-point
 # BW_GRID let a 404 Hz claim pass with the first crossing at 121 Hz); --refine adds any crossing it misses
 BW_FRACTIONS_DENSE = tuple(float(v) for v in np.round(np.geomspace(0.005, 1.0, 25), 6))
-_W_UNIT = 2 * math.pi * 100.0       # NLP scaling of the crossover frequencies
+_F_UNIT_HZ = 100.0                    # NLP scaling of the crossover frequencies: variables in units of 100 Hz
+_W_UNIT = 2 * math.pi * _F_UNIT_HZ    # the same in rad/s
 # Continuation of the large-step slew constraint over the key corners (fractions λ of the required speed): a
 # direct jump from the nominal design (whose rod barely moves at −40 °C) to λ = 1 does not converge, steps of
 # ≈ 0.1 converge in 10–40 iterations each; the first step that does not converge (in SLEW_STEP_MAX_ITER) ends it
@@ -128,6 +129,19 @@ def freq_response(A, B, C, D, omega):
     re = ca.mtimes(C, X[:n]) + D
     im = ca.mtimes(C, X[n:])
     return re, im
+
+
+def margin_constraints(add, loop_at, wc, w180, req, regime, corner):
+    """The §3.2 margin constraints of one loop: ``loop_at(w)`` gives (Re, Im) of the open loop at the scaled
+    frequency w (× ``_W_UNIT`` rad/s); wc, w180 are the gain and phase crossover variables."""
+    re_c, im_c = loop_at(wc)
+    add(re_c * re_c + im_c * im_c, 1.0, 1.0, f"gain_crossover:{regime}", corner)
+    add(im_c, -ca.inf, 0.0, f"crossover_phase_quadrant:{regime}", corner)
+    add(re_c, -math.cos(math.radians(req.phase_margin_deg)), ca.inf, f"phase_margin:{regime}", corner)
+    re_p, im_p = loop_at(w180)
+    add(im_p, 0.0, 0.0, f"phase_crossover:{regime}", corner)
+    add(re_p, -10 ** (-req.gain_margin_db / 20), -1e-6, f"gain_margin:{regime}", corner)
+    add(w180 - 1.05 * wc, 0.0, ca.inf, f"crossover_order:{regime}", corner)
 
 
 def _blocked_states(model, free_static, wb, w, x_jp_max):
@@ -533,14 +547,8 @@ class SizingProblem:
                     A_o, B_o, C_o, D_o = self._lin_fn(mo, "v_err_in", "v_fb")(w_rg, pr)
                     wc = var(f"wc_{rg}_{k}", 1)
                     w180 = var(f"w180_{rg}_{k}", 1)
-                    re_c, im_c = freq_response(A_o, B_o, C_o, D_o, wc * _W_UNIT)
-                    add(re_c * re_c + im_c * im_c, 1.0, 1.0, f"gain_crossover:{rg}", k)
-                    add(im_c, -ca.inf, 0.0, f"crossover_phase_quadrant:{rg}", k)
-                    add(re_c, -math.cos(math.radians(req.phase_margin_deg)), ca.inf, f"phase_margin:{rg}", k)
-                    re_p, im_p = freq_response(A_o, B_o, C_o, D_o, w180 * _W_UNIT)
-                    add(im_p, 0.0, 0.0, f"phase_crossover:{rg}", k)
-                    add(re_p, -10 ** (-req.gain_margin_db / 20), -1e-6, f"gain_margin:{rg}", k)
-                    add(w180 - 1.05 * wc, 0.0, ca.inf, f"crossover_order:{rg}", k)
+                    margin_constraints(add, lambda wv: freq_response(A_o, B_o, C_o, D_o, wv * _W_UNIT), wc, w180,
+                                       req, rg, k)
                     lay[f"wc_{rg}"] = f"wc_{rg}_{k}"
                     lay[f"w180_{rg}"] = f"w180_{rg}_{k}"
                     if self.pole_constraint:
