@@ -31,7 +31,9 @@ from . import cases as C
 
 HERE = Path(__file__).resolve().parent
 _LIBS = ["-lsundials_idas", "-lsundials_nvecserial", "-lsundials_sunmatrixdense", "-lsundials_sunlinsoldense", "-lm"]
+_KLU_LIBS = ["-lsundials_sunmatrixsparse", "-lsundials_sunlinsolklu", "-lklu"]
 _HEADER = Path("/usr/include/idas/idas.h")
+_KLU_HEADERS = (Path("/usr/include/sunlinsol/sunlinsol_klu.h"), Path("/usr/include/suitesparse/klu.h"))
 
 
 def available() -> str | None:
@@ -166,3 +168,84 @@ def sine_step_anatomy(t_end=1.0, skip=0.1, ring_hz=None) -> dict:
             "method": "system SUNDIALS IDAS (dense LU) in one-step mode on the CasADi-generated DAE and exact "
                       "Jacobian, simulate()'s tolerances, per-state atol, 2-ms largest step and maximum order 5; "
                       "limiting state = largest |local error estimate × error weight| of each accepted step"}
+
+
+def _driver_setup(name: str, t_end: float):
+    """(functions, data-file text) of the parameter-hoisted DAE for ``idas_driver.c``: one input segment."""
+    setup = C.Setup(C.scenarios()[name])
+    m = setup.model
+    if len(list(C.scenarios()[name].segments(t_end))) != 1:
+        raise ValueError(f"scenario '{name}' has more than one input segment; the driver takes one")
+    u = setup.inputs(np.array([0.0]), 0.5 * 1e-4)[:, 0]
+    d = m.dae()
+    x, z = d["x"], d["z"]
+    q, g, ode, alg = S._hoisted_dae(m)
+    cj = ca.SX.sym("cj")
+    nx = x.numel()
+    jac = ca.jacobian(ca.vertcat(-ode, alg), ca.vertcat(x, z))
+    shift = ca.SX(jac.shape[0], jac.shape[1])
+    for i in range(nx):                      # the Newton matrix dF/dy + cj·dF/dy' of F = [x' − f; g]
+        shift[i, i] = cj
+    newton = jac + shift
+    ins = [x, z, q, m.u, m.t, cj]
+    funcs = (ca.Function("ehsa_drv_f", ins[:5], [ode, alg]), ca.Function("ehsa_drv_j", ins, [newton]),
+             ca.Function("ehsa_drv_jd", ins, [ca.densify(newton)]))
+    qv = np.asarray(g(setup.pvec)).ravel()
+    xd0 = np.asarray(funcs[0](setup.x0, setup.z0, qv, u, 0.0)[0]).ravel()
+    names = list(m.state_names) + list(m.alg_names)
+    fac = [S.STATE_ATOL_FACTOR.get(k, 1.0) for k in names]
+    lines = [f"{nx} {z.numel()} {qv.size} {u.size}"]
+    for arr in (setup.x0, setup.z0, xd0, qv, u, fac):
+        lines.append(" ".join(repr(float(v)) for v in arr))
+    return funcs, "\n".join(lines) + "\n", int(newton.nnz()), names.index("x"), float(m.state_scale[names.index("x")])
+
+
+def driver_cost(name: str = "sine", t_end: float = 1.0, reps: int = 5, rtol=C.OURS_RTOL, atol=C.OURS_ATOL,
+                workdir=None) -> dict:
+    """CPU of the same integration without CasADi's integrator wrapper: a plain C driver of the system's IDAS.
+
+    ``bench/idas_driver.c`` runs the DAE that ``simulate()`` gives IDAS (parameter terms hoisted) as
+    CasADi-generated C — residual, sparse Newton matrix — through the system's SUNDIALS IDAS with KLU
+    (sparse LU) and with its dense LU, at simulate()'s tolerances, per-state atol and largest step, in
+    normal mode; the best CPU time of ``reps`` runs each.  Compiled with the ``jit`` path's flags.  What
+    it answers: is CasADi's wrapper (argument set-up, per-call timing statistics) what makes a step cost
+    what it does, or IDAS's own work?  (Another SUNDIALS build than CasADi's: the step counts agree to a
+    few per cent, as for the monitor.)
+    """
+    why = available()
+    if why is None and not all(h.exists() for h in _KLU_HEADERS):
+        why = "SUNDIALS' KLU interface or SuiteSparse's KLU headers not found (apt-get install libsundials-dev)"
+    if why:
+        return {"status": f"skipped: {why}"}
+    from analysis.compiled import COMPILE_FLAGS, compiler
+    funcs, data, nnz, ix, x_scale = _driver_setup(name, t_end)
+    tmp = Path(workdir or tempfile.mkdtemp(prefix="ehsa-idasdrv-"))
+    tmp.mkdir(parents=True, exist_ok=True)
+    cg = ca.CodeGenerator("ehsa_drv.c", {"with_header": True})
+    for fn in funcs:
+        cg.add(fn)
+    cg.generate(str(tmp) + os.sep)
+    src = (HERE / "idas_driver.c").read_text() + (tmp / "ehsa_drv.c").read_text()
+    exe = tmp / f"idas_driver_{hashlib.sha256(src.encode()).hexdigest()[:12]}"
+    if not exe.exists():
+        cmd = [compiler(), *COMPILE_FLAGS, "-o", str(exe), str(HERE / "idas_driver.c"), str(tmp / "ehsa_drv.c"),
+               f"-I{tmp}", "-I/usr/include/suitesparse"]
+        p = subprocess.run(cmd + _KLU_LIBS + _LIBS, capture_output=True, text=True)
+        if p.returncode != 0:
+            raise RuntimeError(f"idas_driver did not build: {p.stderr[-800:]}")
+    atomic_write_text(tmp / "data.txt", data)
+    out = {"status": "ok", "scenario": name, "t_end_s": t_end, "reps": reps, "rtol": rtol, "atol": atol,
+           "newton_matrix_nnz": nnz, "flags": list(COMPILE_FLAGS)}
+    for key, linsol in (("klu", 1), ("dense", 0)):
+        p = subprocess.run([str(exe), str(tmp / "data.txt"), repr(t_end), repr(rtol), repr(atol), repr(S.MAX_STEP),
+                            str(linsol), str(reps), str(ix)], capture_output=True, text=True, timeout=900)
+        if p.returncode != 0:
+            out[key] = {"status": f"failed: {p.stderr.strip()[-300:]}"}
+            continue
+        tot = json.loads(p.stdout.strip().splitlines()[-1])
+        tot["us_per_step"] = 1e6 * tot["cpu_s"] / max(tot["nsteps"], 1)
+        tot["x_end_m"] = tot.pop("state_end") * x_scale
+        out[key] = tot
+    out["method"] = ("plain C driver (bench/idas_driver.c): system SUNDIALS IDAS, normal mode, the parameter-hoisted "
+                     "CasADi-generated residual and sparse Newton matrix, KLU or dense LU; best CPU of the reps")
+    return out

@@ -317,6 +317,9 @@ def _misses(res) -> list:
                    "Radau are 3–30× slower than LSODA. Ours pays the equilibrium (scipy is handed it) and one "
                    "IDAS start per window; the work–precision table shows the gap per tolerance. The "
                    "issue's ≈ 8× / 21× (integrator alone, old tolerances, unbuffered RHS) is of the same order.")
+        need = _per_step_needed(c)
+        if need:
+            out.append("  " + need)
     t = tg.get("cli_cold")
     if t and not t["met"]:
         ph = t.get("phases_s") or {}
@@ -463,7 +466,58 @@ def _sine_anatomy(c) -> list:
                    f"residual and Jacobian call and offers no option to stop it). The fewest steps measured for a 1-s "
                    f"sine at the functions' cost alone — " + "; ".join(tail) + ". Cheaper steps alone cannot reach "
                    f"≤ 0.1 while the ringing is resolved to the bound.")
+    dr = rg.get("c_driver", {})
+    if dr.get("status") == "ok" and pc.get("status") == "ok":
+        out.append("  " + _driver_sentence(dr, pc))
     return out
+
+
+def _driver_sentence(dr, pc) -> str:
+    """The C-driver diagnostic (``bench.idas_monitor.driver_cost``) as one sentence of the sine bullet."""
+    k, d = dr["klu"], dr["dense"]
+    ok = lambda v: isinstance(v, dict) and "us_per_step" in v
+    floor = pc["functions_us_per_step"]
+    parts = []
+    for label, v in (("KLU sparse LU", k), ("dense LU", d)):
+        if ok(v):
+            parts.append(f"{label} {v['us_per_step']:.1f} µs a step ({v['nsteps']} steps, {_s(v['cpu_s'])} CPU; "
+                         f"IDAS and its linear solver {v['us_per_step'] - floor:.1f} µs of it)")
+    if not parts:
+        return "Without CasADi's wrapper: the C driver failed (" + str(k.get("status")) + ")."
+    return (f"Without CasADi's wrapper (the same hoisted DAE as generated C in a plain C driver of the system's "
+            f"SUNDIALS IDAS, `bench/idas_driver.c`, normal mode, best CPU of {dr['reps']}, 1-s sine): "
+            + "; ".join(parts) + f" — against {pc['us_per_step']:.1f} µs a step through CasADi's IDAS. A driver of our own "
+            f"over the system's SUNDIALS is no faster than CasADi's integrator, wrapper and timing statistics "
+            f"included: IDAS's own work a step (BDF bookkeeping and vector operations on 21 unknowns, Newton "
+            f"iterations, linear solves) costs more than the compiled functions themselves.")
+
+
+def _per_step_needed(c) -> str:
+    """What a step would have to cost for ≥ 10× over the fastest scipy run at equal accuracy (the sine)."""
+    sc = c.get("speed_compare", {}).get("sine", {})
+    ours = sc.get("ours", {})
+    rivals = [(k, v) for k, v in sc.items() if k.startswith("scipy_") and k.endswith("_casadi")
+              and isinstance(v, dict) and v.get("equal_or_better_accuracy") and v.get("wall")]
+    if not (rivals and ours.get("integrator_steps") and ours.get("wall")):
+        return ""
+    name, best = min(rivals, key=lambda kv: kv[1]["wall"].get("cpu_median") or kv[1]["wall"]["median"])
+    t_sc = best["wall"].get("cpu_median") or best["wall"]["median"]
+    t_ours = ours["wall"].get("cpu_median") or ours["wall"]["median"]
+    n = ours["integrator_steps"]
+    need = t_sc / 10 / n * 1e6
+    pc = c.get("ringing", {}).get("per_step_cost", {})
+    dr = c.get("ringing", {}).get("c_driver", {})
+    floor = ""
+    if pc.get("status") == "ok":
+        floor = f"; the compiled functions alone take {pc['functions_us_per_step']:.2f} µs a step"
+        k = dr.get("klu") if dr.get("status") == "ok" else None
+        if isinstance(k, dict) and "us_per_step" in k:
+            floor += (f", IDAS's own work {k['us_per_step'] - pc['functions_us_per_step']:.1f} µs more (C driver, "
+                      f"KLU)")
+    return (f"For ≥ 10× on the sine ({sc.get('window_s', 0.2):g}-s window) at ours's {n} steps, a step would have to "
+            f"cost ≤ {need:.1f} µs of CPU everything included ({name}: {_s(t_sc)} CPU; ours {_s(t_ours)}, "
+            f"{t_ours / n * 1e6:.1f} µs a step){floor}: below what one IDAS step costs with no wrapper at all. "
+            f"Fewer steps would need a looser rod bound or damping the model does not have (see the sine bullet).")
 
 
 def where_time_goes(res) -> list:

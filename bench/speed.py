@@ -664,6 +664,7 @@ def ringing(name="sine", t_end=0.106, dt=1e-6, window=3e-3, diagnostics=True, lo
         log = log or (lambda *a: None)
         for key, fn in (("step_anatomy", lambda: idas_monitor.sine_step_anatomy(ring_hz=out.get("frequency_hz"))),
                         ("per_step_cost", lambda: per_step_cost(name)),
+                        ("c_driver", lambda: idas_monitor.driver_cost(name)),
                         ("state_tolerances", lambda: state_tolerance_study(log=log)),
                         ("smoothing_widths", lambda: smoothing_width_check(name))):
             try:

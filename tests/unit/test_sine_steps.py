@@ -135,3 +135,22 @@ def test_the_step_monitor_integrates_the_same_dae_as_simulate(tmp_path):
     x_at = np.interp(r.t[1:], h["t"], h["x"])
     assert np.max(np.abs(x_at - r["x"][1:])) < 1e-7
     assert np.ptp(r["x"]) > 1e-4                  # the rod really moves in the window
+
+
+@pytest.mark.skipif(__import__("bench.idas_monitor", fromlist=["available"]).available() is not None,
+                    reason="the C driver needs libsundials-dev and a C compiler")
+def test_the_c_driver_integrates_the_same_dae_as_simulate(tmp_path):
+    """The plain C driver (system IDAS, KLU and dense LU) on the first 50 ms of the sine: the same DAE as
+    simulate() gives IDAS (hoisted parameter terms) — the rod at 50 ms within the 0.1 µm bound of
+    simulate()'s, the step counts within 10 %, and a CPU time per step for each linear solver."""
+    from bench import idas_monitor as M
+    from bench.cases import scenarios
+    d = M.driver_cost("sine", t_end=0.05, reps=1, workdir=tmp_path)
+    if d["status"].startswith("skipped"):
+        pytest.skip(d["status"])
+    r = S.simulate(scenarios()["sine"], t_end=0.05)
+    for key in ("klu", "dense"):
+        assert abs(d[key]["nsteps"] / r.stats["nsteps"] - 1) < 0.10
+        assert abs(d[key]["x_end_m"] - r["x"][-1]) < 1e-7
+        assert d[key]["us_per_step"] > 0
+    assert np.ptp(r["x"]) > 1e-4
