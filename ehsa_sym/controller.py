@@ -1,6 +1,12 @@
 """Set gain and PI controller (thesis §2, Fig. 15, and §2.6).
 
-Set gain: V_set = x_set·V_rif/L_la (the thesis writes V_rif/(L_la·1000) for x_set in mm).
+Set gain: V_set = x_set·V_rif/L_la (the thesis writes V_rif/(L_la·1000) for x_set in mm), with V_rif the
+set-point voltage at the half stroke.  The thesis's data file gives V_rif = Vrif_max = 10 V and the LVDT's
+V_fb,max = 10 V: the loop compares V_set with V_f/b = x·V_fb,max/L_la (§2.5), so the rod follows x_set
+only when the two scales are equal.  The set gain is therefore the LVDT's gain V_fb,max/L_la (the same
+10 V/L_la with the thesis's data); ``v_max`` is only the PI output (coil voltage) limit.  (Before, the set
+gain read ``v_max``: with a PI limit other than the LVDT's full scale the rod settled at
+x_set·v_max/v_fb_max — e.g. half the commanded position with a 5 V limit.)
 
 PI: u = K_p·e + I with İ = K_i·e (I the integral term in volts), V_com = sat(u)
 clipped to ±v_max with smooth (softplus) corners of width w_sat, exactly
@@ -22,8 +28,8 @@ from .smooth import smooth_clip
 
 
 def set_gain(P):
-    """V_set/x_set [V/m] = V_rif/L_la."""
-    return P["v_max"] / P["L_la"]
+    """V_set/x_set [V/m] = V_rif/L_la with V_rif = V_fb,max: the LVDT's gain (:func:`ehsa_sym.lvdt.gain`)."""
+    return P["v_fb_max"] / P["L_la"]
 
 
 def pi_output(P, error, integral):
