@@ -59,8 +59,8 @@ def darcy_friction_factor(re, rel_rough, re_lam=2000.0, re_turb=4000.0):
     return darcy_times_re(re, rel_rough, re_lam, re_turb) / re
 
 
-V_SMOOTH = 1e-6      # m/s: |v| smoothing inside Re (a numerical floor, 1e-6 of the pipe's working velocity)
-V_SMOOTH_LOCAL = 1e-3  # m/s: |v| smoothing of the local loss v·|v| (0.1 % of the working velocity ≈ 1 m/s)
+V_SMOOTH = 1e-6      # m/s: |v| smoothing inside Re (a numerical floor, ≈ 1.5e-7 of the pipe's working velocity)
+V_SMOOTH_LOCAL = 1e-3  # m/s: |v| smoothing of the local loss v·|v| (0.015 % of the working velocity, ≈ 6.6 m/s)
 
 
 def pipe_pressure_drop(q, rho, nu, length, diameter, rel_rough, re_lam, re_turb, k_local=0.0):
@@ -70,7 +70,7 @@ def pipe_pressure_drop(q, rho, nu, length, diameter, rel_rough, re_lam, re_turb,
     ``λ·(L/D)·8·Q²·D⁴·ρ/π²`` has D⁴ in the numerator: dimensionally it must be
     8·ρ·Q²/(π²·D⁴), which we use.  Local losses add K·(ρ/2)·v|v| (with a
     smoothed |v| of width V_SMOOTH_LOCAL = 1 mm/s so the term stays differentiable at q = 0;
-    at the ≈ 1 m/s of the supply pipe both widths are negligible).
+    at the ≈ 6.6 m/s of the Ø 1.2 mm supply pipe at the null flow, 20 °C, both widths are negligible).
     """
     area = math.pi * diameter ** 2 / 4
     v = q / area

@@ -136,13 +136,13 @@ _REG: list[Parameter] = [
     _p("armature", "k_jp_sat", 1.15, "-", "hard limit of the jet-pipe travel / x_jp_max", f"{_D}: xf_sv_max_sat",
        (1.0, 2.0), "xf_sv_max_sat"),
     _p("armature", "K_stop_jp", 7.073e5, "N·m/m", "stiffness of the smooth jet-pipe travel stop (torque per metre)",
-       "chosen: 10·Kf_sv keeps the overtravel at 16 mA under 2 % of x_jp_max, inside the thesis's 15 % "
+       "chosen: 10·Kf_sv keeps the overtravel at 16 mA at ≈ 2 % of x_jp_max (2.2 µm), inside the thesis's 15 % "
        "saturation band (§2.2.1 uses an integrator reset and a saturation instead)", (1e4, 1e8)),
     _p("armature", "C_stop_jp", 3.7, "N·m·s/m", "contact damping of the jet-pipe travel stop (acts only on the stop)",
        "chosen: ζ = 0.5 of the armature on the stop, 2·0.5·sqrt(K_stop_jp·J_a); without it the armature rings "
        "at 32 kHz with ζ = 0.07 on the stop and IDAS needs ~20 µs steps (bench/results.md)", (0.0, 1e3)),
     _p("armature", "w_stop_jp", 2e-8, "m", "smoothing width of the jet-pipe stop contact (numerical)",
-       "chosen: ≈ 1 % of the stop's overtravel (< 2 µm at 16 mA), so that the stop force is K_stop_jp times the "
+       "chosen: ≈ 1 % of the stop's overtravel (2.2 µm at 16 mA), so that the stop force is K_stop_jp times the "
        "penetration; the earlier 1 µm (1 % of the stroke, half the overtravel) set the answer: halving / doubling "
        "it moved the rod of the 50 Hz sine by 1.3 / 4.1 µm, at 2e-8 m by ≤ 4 nm (tests/integration/test_widths.py)",
        (1e-9, 1e-5)),

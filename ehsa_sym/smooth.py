@@ -1,9 +1,13 @@
 """Smooth replacements for non-smooth functions, usable on floats and CasADi SX/MX.
 
-Every smoothing width here is a physical quantity chosen in the parameter set
-(`ehsa_sym.parameters`), never a magic number hidden in an equation.  The widths
-enter every linearisation (see ``docs/model.md``), so keep them small against the
-signal they smooth but wide enough for the integrator.
+The functions take their smoothing width as an argument.  Every width that can shape a result is a
+quantity chosen in the parameter set (`ehsa_sym.parameters`, with its reason), and the check that halving
+or doubling it leaves the answer in place is in tests/integration/test_widths.py.  A few numerical floors
+are module constants, each documented where it is defined and many orders below the signal it smooths:
+``V_SMOOTH`` and ``V_SMOOTH_LOCAL`` in ``hydraulics`` (|v| inside the pipe's Reynolds number and local loss,
+1e-6 and 1e-3 m/s against ≈ 6.6 m/s) and ``P_FLOOR``/``P_FLOOR_WIDTH`` in ``fluid`` (1 mPa, 10 Pa against
+MPa).  The widths enter every linearisation (see ``docs/model.md``), so keep them small against the signal
+they smooth but wide enough for the integrator.
 """
 from __future__ import annotations
 
