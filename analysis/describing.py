@@ -958,7 +958,8 @@ DF_BELOW_MAX_FAILED = 3
 
 def describing_margins(amplitude_v, conditions: Conditions | None = None, params: ParameterSet | None = None,
                        model_options: dict | None = None, f_min: float = 1.0, f_max: float = 2000.0,
-                       points: int = DF_POINTS, harmonics: int = HARMONICS, return_response: bool = False) -> dict:
+                       points: int = DF_POINTS, harmonics: int = HARMONICS, return_response: bool = False,
+                       bandwidth: bool = True) -> dict:
     """Gain / phase margin, bandwidth and resonance peak of the DF response at one set amplitude.
 
     The margins come from the in-loop DF open loop (each frequency with its own balanced amplitudes),
@@ -976,6 +977,14 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     holds at the lowest converged frequency; margins and bandwidth are taken on the whole grid.  If the
     closed loop never reaches −3 dB, ``bandwidth_hz`` is the floor, flagged as an upper bound
     (``bandwidth_upper_bound``).
+
+    With ``bandwidth=False`` only the margins are wanted (the sizing's verification, ``design.verify``): the
+    grid is extended below ``f_min`` only while a gain crossover lies below it (|L| < 1 at the lowest
+    converged frequency), not for the closed loop's −3 dB crossing, and ``bandwidth_hz``,
+    ``bandwidth_upper_bound``, ``bandwidth_f_min_hz`` and ``bandwidth_rel_f_min_hz`` are None
+    (``margin_f_min_hz`` is the lowest frequency searched).  The margins equal those of the full search
+    unless a phase crossover lies among the frequencies only the bandwidth search adds (below the lowest
+    gain crossover, where |L| > 1).
 
     **Convergence**: a frequency whose harmonic balance did not converge is not used for any figure (left
     out of the interpolation) and is listed in ``not_converged_hz``.  A DF margin is the margin of the loop
@@ -1014,7 +1023,7 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
         if ok.size == 0:
             return True
         i0 = ok[0]
-        return abs(OL[i0]) < 1.0 or abs(CL[i0]) < half
+        return abs(OL[i0]) < 1.0 or (bandwidth and abs(CL[i0]) < half)
     step = 10 ** (-1.0 / DF_POINTS_PER_DECADE_BELOW)
     failed_in_row = 0
     while needs_lower() and F[0] > DF_BANDWIDTH_F_FLOOR * (1 + 1e-9) and failed_in_row < DF_BELOW_MAX_FAILED:
@@ -1041,6 +1050,9 @@ def describing_margins(amplitude_v, conditions: Conditions | None = None, params
     # with `ehsa sweep`; equal to ``bandwidth_hz`` where the closed loop follows the command at f_min
     ok_main = np.asarray(r["converged"], bool)
     out["bandwidth_rel_f_min_hz"] = sampled_bandwidth(f[ok_main], np.asarray(r["cl"])[ok_main])
+    if not bandwidth:       # margins only: no closed-loop figure from a grid that was not searched for it
+        for key in ("bandwidth_hz", "bandwidth_upper_bound", "bandwidth_f_min_hz", "bandwidth_rel_f_min_hz"):
+            out[key] = None
     mag = np.where(ok_main, 20 * np.log10(np.abs(r["cl"])), np.nan)
     if np.any(ok_main):
         k = int(np.nanargmax(mag))
