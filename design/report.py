@@ -48,8 +48,10 @@ def _nl(corner, cid):
 def corner_row(ver_corner, regime_bw, regime_m):
     """The per-corner figures of one verification record (worst over the regimes for the margins)."""
     rg = ver_corner["regimes"]
-    pm = [rg[r]["phase_margin_deg"] for r in regime_m if r in rg and rg[r]["phase_margin_deg"] is not None]
-    gm = [rg[r]["gain_margin_db"] for r in regime_m if r in rg and rg[r]["gain_margin_db"] is not None]
+    # with the sliding margins checked, the moving-point sliding rows (design.verify) count among them
+    regs = list(regime_m) + (["sliding_moving"] if "sliding" in regime_m else [])
+    pm = [rg[r]["phase_margin_deg"] for r in regs if r in rg and rg[r]["phase_margin_deg"] is not None]
+    gm = [rg[r]["gain_margin_db"] for r in regs if r in rg and rg[r]["gain_margin_db"] is not None]
     bw = [rg[r]["bandwidth_hz"] for r in regime_bw if r in rg]
     bw = None if not bw or any(b is None for b in bw) else min(bw)
     big = _nl(ver_corner, "large_step_overshoot").get("value")
@@ -57,12 +59,13 @@ def corner_row(ver_corner, regime_bw, regime_m):
     return {"bandwidth_hz": bw, "phase_margin_deg": min(pm) if pm else None, "gain_margin_db": min(gm) if gm else None,
             "inlet_flow_lpm": ver_corner["inlet_flow_lpm"], "stall_force_n": ver_corner["stall_force_n"],
             "overshoot_pct": big, "settling_ms": None if ts is None else ts * 1e3,
-            "limit_cycle": ver_corner.get("limit_cycle"), "verified": ver_corner.get("verified")}
+            "limit_cycle": ver_corner.get("limit_cycle"), "verified": ver_corner.get("verified"),
+            "sliding_point": rg.get("sliding_moving", {}).get("point")}
 
 
 CORNER_COLS = (("bandwidth_hz", "BW Hz"), ("phase_margin_deg", "PM °"), ("gain_margin_db", "GM dB"),
                ("inlet_flow_lpm", "Q l/min"), ("stall_force_n", "F_stall N"), ("overshoot_pct", "OS %"),
-               ("settling_ms", "t_s ms"), ("limit_cycle", "LC"))
+               ("settling_ms", "t_s ms"), ("limit_cycle", "LC"), ("sliding_point", "sliding pt"))
 
 
 def corner_table_lines(summary, thesis_summary):
@@ -91,7 +94,9 @@ def write_design_report(out, summary: dict, thesis_summary: dict, figures=()):
                     ("envelope_volume_cm3", "cm³")):
         lines.append(f"| {k} (worst corner) | {_fmt(thesis_summary.get(k), unit)} | {_fmt(summary.get(k), unit)} |")
     lines += ["", "## Per corner (thesis design / optimum)", "",
-              "BW: first −3 dB crossing in the bandwidth regime(s); PM, GM: worst over the margin regimes; Q: inlet "
+              "BW: first −3 dB crossing in the bandwidth regime(s); PM, GM: worst over the margin regimes (the sliding "
+              "regime at the centred point, as in the NLP, and at the moving point of the margin report; sliding pt: "
+              "the point of those rows, centred where the rod cannot follow the 50 mm/s ramp); Q: inlet "
               "flow per jet pipe at the null; OS, t_s: 1.5 mm step (2 % band); LC: sustained oscillation after a "
               "small or large step.", ""]
     lines += corner_table_lines(summary, thesis_summary)

@@ -14,6 +14,21 @@ phase and gain margin at every ``req.describing_amplitudes_v`` from
 :func:`analysis.describing.describing_margins` (fundamental-only, as in the NLP; :data:`DF_F_MIN`–2 kHz),
 rows ``phase_margin_deg:describing<A>V`` and ``gain_margin_db:describing<A>V``; the optimum is not verified
 if any fails.
+
+**Two sliding linearisations.**  The NLP imposes the sliding margins on the *centred* sliding linearisation
+(rod centred, jet pipe at null, ``friction_law="viscous"``); the rows ``phase_margin_deg:sliding`` and
+``gain_margin_db:sliding`` recompute exactly that with the analysis code (they check the NLP against it).  The
+margin report (``ehsa report margins``) and ``ehsa bode --regime sliding`` instead use the validated
+*moving-point* sliding linearisation, :func:`analysis.sliding_check.sliding_loops`: the viscous-law model at
+the state of a rod on a 50 mm/s set-point ramp (off centre on its spring, jet pipe deflected to carry the
+flow, the PI holding the ramp's error), or the centred point, with the reason, where the rod cannot follow
+that ramp (e.g. a cold corner).  So that a design verified here shows the same sliding margins in the
+report, every corner with the sliding regime among the margin regimes also gets the rows
+``phase_margin_deg:sliding_moving`` and ``gain_margin_db:sliding_moving`` from that same call, judged against
+the same targets and tolerances as the centred rows; each carries ``point`` (``"moving"`` or ``"centred"``)
+and ``note`` (why the centred point was used), also in ``regimes["sliding_moving"]``.  A moving-point row
+that fails while the centred one passes is what :mod:`design.refine` can add to the NLP (the sliding
+margin target raised by the measured gap).
 """
 from __future__ import annotations
 
@@ -24,6 +39,7 @@ import numpy as np
 from analysis import margins
 from analysis.linearise import closed_loop, open_loop
 from analysis.simulation import equilibrium, get_model
+from analysis.sliding_check import sliding_loops
 from analysis.static import blocked_load_pressure
 from ehsa_sym import actuator
 
@@ -37,6 +53,7 @@ LC_F_MIN = 10.0               # Hz: spectral components below this are drift (in
 DF_F_MIN = 0.1                # Hz: lowest frequency of the DF margin check (at 0.05 V the DF gain crossover of a
                               #     low-gain design can fall below 1 Hz, where the pre-sliding bristle holds the rod)
 DF_POINTS = 160               # log-spaced frequencies of the DF margin check over DF_F_MIN … 2 kHz
+SLIDING_MOVING = "sliding_moving"   # regime key of the moving-point sliding rows (analysis.sliding_check)
 
 
 def describing_figures(params, conditions, amplitudes, model_options=None):
@@ -46,8 +63,49 @@ def describing_figures(params, conditions, amplitudes, model_options=None):
 
     from .describing import HARMONICS
     return {float(a): describing_margins(a, conditions, params, model_options=model_options, f_min=DF_F_MIN,
-                                         f_max=2000.0, points=DF_POINTS, harmonics=HARMONICS)
+                                         f_max=2000.0, points=DF_POINTS, harmonics=HARMONICS, bandwidth=False)
             for a in amplitudes}
+
+
+def moving_point_figures(params, conditions, model_options=None) -> dict:
+    """Sliding-regime margins of ``params`` at ``conditions`` at the moving point, as the margin report takes them.
+
+    The loops come from :func:`analysis.sliding_check.sliding_loops` (the same call as
+    ``analysis.margin_envelope``: the viscous-law linearisation at the state of the 50 mm/s set-point ramp, or
+    the centred sliding point where the rod does not follow the ramp); the margins from
+    :func:`analysis.margins.analyse` of the open loop err → V_F/B (worst crossing, §3.2).
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The design at this corner (its temperature and pressures applied).
+    conditions : Conditions
+        The corner.
+    model_options : dict, optional
+        Structural options of the simulated (LuGre) model; the sliding linearisation sets ``friction_law``.
+
+    Returns
+    -------
+    dict
+        ``phase_margin_deg``, ``gain_margin_db`` (None: no crossing), ``gain_crossover_hz``,
+        ``phase_crossover_hz``, ``point`` (``"moving"`` or ``"centred"``), ``note`` (why centred, else None),
+        ``speed_m_per_s`` (the ramp speed at a moving point, else None) and ``moving_point`` (x, v, x_jp,
+        v_err, p1, p2, t of the point; None if centred).
+    """
+    s = sliding_loops(conditions, params, model_options)
+    mo = margins.analyse(s["open"], loop=True)
+    mp = s["moving_point"]
+    return {"phase_margin_deg": mo.phase_margin_deg, "gain_margin_db": mo.gain_margin_db,
+            "gain_crossover_hz": mo.gain_crossover_hz, "phase_crossover_hz": mo.phase_crossover_hz,
+            "point": s["point"], "note": s["note"], "speed_m_per_s": s["rate"] if s["point"] == "moving" else None,
+            "moving_point": None if mp is None else {k: float(v) for k, v in mp.items()}}
+
+
+def _point_text(fig) -> str:
+    """The requirement suffix naming the linearisation point of a moving-point row."""
+    if fig["point"] == "moving":
+        return f"moving point, {fig['speed_m_per_s'] * 1e3:g} mm/s ramp"
+    return f"centred point: {fig['note']}" if fig.get("note") else "centred point"
 
 
 def linear_figures(params, conditions, model_options):
@@ -182,6 +240,29 @@ def verify_corner(problem, params, k, run_nonlinear=True, bandwidth_target=None)
                            gm is not None and gm >= req.gain_margin_db - TOL["margin_db"]))
             checks.append((f"max_pole_real_part:{rg}", fig["max_pole_real"], f"< −{req.pole_margin:g} 1/s",
                            fig["max_pole_real"] < -req.pole_margin))
+    if "sliding" in req.regimes_margins:
+        # the moving-point rows: the sliding margins as `ehsa report margins` and `ehsa bode --regime sliding`
+        # compute them (the centred rows above are the NLP's own linearisation)
+        try:
+            mv = moving_point_figures(ps, cond, problem.model_options("rest"))
+        except Exception as exc:        # reported as a failed row, not hidden
+            msg = str(exc).splitlines()[0] if str(exc) else ""
+            mv = {"phase_margin_deg": None, "gain_margin_db": None, "gain_crossover_hz": None,
+                  "phase_crossover_hz": None, "point": None, "note": None, "speed_m_per_s": None,
+                  "moving_point": None, "error": f"{type(exc).__name__}: {msg}"}
+        regimes[SLIDING_MOVING] = mv
+        extra = {"point": mv["point"], "note": mv.get("error") or mv["note"]}
+        if mv.get("error"):
+            for name in ("phase_margin_deg", "gain_margin_db"):
+                checks.append((f"{name}:{SLIDING_MOVING}", None, f"the moving-point linearisation runs", False, extra))
+        else:
+            pm, gm = mv["phase_margin_deg"], mv["gain_margin_db"]
+            where = _point_text(mv)
+            # the same targets, tolerances and no-crossing rule (None fails) as the centred rows
+            checks.append((f"phase_margin_deg:{SLIDING_MOVING}", pm, f"≥ {req.phase_margin_deg:g} ({where})",
+                           pm is not None and pm >= req.phase_margin_deg - TOL["margin_deg"], extra))
+            checks.append((f"gain_margin_db:{SLIDING_MOVING}", gm, f"≥ {req.gain_margin_db:g} ({where})",
+                           gm is not None and gm >= req.gain_margin_db - TOL["margin_db"], extra))
     if "describing" in req.regimes_margins:
         from .describing import regime_label
         dfm = describing_figures(ps, cond, req.describing_amplitudes_v, problem.model_options("rest"))
@@ -221,8 +302,8 @@ def verify_corner(problem, params, k, run_nonlinear=True, bandwidth_target=None)
          f_buckle >= req.buckling_safety * stall * (1 - TOL["force_rel"])),
     ]
     out = {"corner": corner.to_dict(), "index": k, "regimes": regimes, "inlet_flow_lpm": q, "stall_force_n": stall,
-           "checks": [dict(name=n, value=(None if v is None else float(v)), requirement=r, passed=bool(ok))
-                      for n, v, r, ok in checks]}
+           "checks": [dict(name=c[0], value=(None if c[1] is None else float(c[1])), requirement=c[2],
+                           passed=bool(c[3]), **(c[4] if len(c) > 4 else {})) for c in checks]}
     out["linear_ok"] = all(c["passed"] for c in out["checks"])
     if run_nonlinear:
         nl = nonlinear_corner(ps, cond, problem.model_options("rest"), req.limit_cycle_max_m, req.step_settling_max_s,

@@ -229,9 +229,11 @@ def run(args) -> int:
         for k, v in res.design.items():
             print(f"  {k:<10} {v:.6g}   (thesis {thesis[k]:.6g})")
         print(f"moving mass {res.aux['moving_mass_kg'] * 1e3:.3f} g (thesis {float(m_th[0]) * 1e3:.3f} g)")
-        print("per corner (thesis / optimum):")
+        print("per corner (thesis / optimum; PM, GM the worst over the margin regimes, the sliding regime at the "
+              "NLP's centred point and at the margin report's moving point; sliding pt: the point of those rows, "
+              "centred where the rod cannot follow the 50 mm/s ramp):")
         hdr = f"  {'corner':<28}{'BW Hz':>15}{'PM °':>13}{'GM dB':>13}{'Q l/min':>15}{'F_st N':>13}" \
-              f"{'OS %':>13}{'t_s ms':>13}{'LC':>8}"
+              f"{'OS %':>13}{'t_s ms':>13}{'LC':>8}{'sliding pt':>17}"
         print(hdr)
 
         def f(v, spec):
@@ -241,7 +243,7 @@ def run(args) -> int:
             cells = "".join(f"{f(th[key], sp) + '/' + f(row[key], sp):>{w}}" for key, sp, w in
                             (("bandwidth_hz", ".0f", 15), ("phase_margin_deg", ".1f", 13), ("gain_margin_db", ".1f", 13),
                              ("inlet_flow_lpm", ".3f", 15), ("stall_force_n", ".0f", 13), ("overshoot_pct", ".1f", 13),
-                             ("settling_ms", ".1f", 13), ("limit_cycle", "", 8)))
+                             ("settling_ms", ".1f", 13), ("limit_cycle", "", 8), ("sliding_point", "", 17)))
             print(f"  {str(k + 1) + ': ' + row['label']:<28}{cells}")
         print("worst corner of each requirement (optimum):")
         for name, w in ver["worst"].items():
