@@ -134,13 +134,16 @@ def freq_response(A, B, C, D, omega):
 def margin_constraints(add, loop_at, wc, w180, req, regime, corner):
     """The §3.2 margin constraints of one loop: ``loop_at(w)`` gives (Re, Im) of the open loop at the scaled
     frequency w (× ``_W_UNIT`` rad/s); wc, w180 are the gain and phase crossover variables."""
+    up = getattr(req, "nlp_margin_raise", {}).get(regime, {})     # design.refine's raise (moving-point gap)
+    pm = req.phase_margin_deg + up.get("phase_margin_deg", 0.0)
+    gm = req.gain_margin_db + up.get("gain_margin_db", 0.0)
     re_c, im_c = loop_at(wc)
     add(re_c * re_c + im_c * im_c, 1.0, 1.0, f"gain_crossover:{regime}", corner)
     add(im_c, -ca.inf, 0.0, f"crossover_phase_quadrant:{regime}", corner)
-    add(re_c, -math.cos(math.radians(req.phase_margin_deg)), ca.inf, f"phase_margin:{regime}", corner)
+    add(re_c, -math.cos(math.radians(pm)), ca.inf, f"phase_margin:{regime}", corner)
     re_p, im_p = loop_at(w180)
     add(im_p, 0.0, 0.0, f"phase_crossover:{regime}", corner)
-    add(re_p, -10 ** (-req.gain_margin_db / 20), -1e-6, f"gain_margin:{regime}", corner)
+    add(re_p, -10 ** (-gm / 20), -1e-6, f"gain_margin:{regime}", corner)
     add(w180 - 1.05 * wc, 0.0, ca.inf, f"crossover_order:{regime}", corner)
 
 

@@ -17,6 +17,15 @@ NLP and solves again, until it verifies, a round adds nothing new, or the rounds
   rod arrives early and the proportional error creeps out through the integrator), then the integral-time
   limit T_i ≤ ``integral_time_max_s`` is set to max(0.5, 0.8·t_max/t_measured) of the design's T_i = K_p/K_i
   (with K_p or K_i a design variable);
+* a moving-point sliding margin below its target at corner k while the centred one, the NLP's own
+  linearisation, meets it there (``phase_margin_deg:sliding_moving`` / ``gain_margin_db:sliding_moving`` of
+  :mod:`design.verify`: the margins of the sliding regime at the state of a rod on the 50 mm/s set-point ramp,
+  as ``ehsa report margins`` computes them): the NLP's sliding margin target is raised by the measured gap
+  (centred − moving, the largest over the failing corners) plus a small step (``MOVING_STEP``: 0.5°, 0.1 dB),
+  and never by less than the previous raise plus that step, so a round always moves; the raise lives in
+  ``req.nlp_margin_raise["sliding"]`` and only the NLP reads it (the verification still judges against
+  ``phase_margin_deg`` / ``gain_margin_db``).  Where the row is at the centred point (the rod does not follow
+  the ramp) or the moving point is not the worse one, nothing can be added (reported);
 * anything else (a margin the NLP imposed but the analysis code measures at another crossing, a large step
   that does not settle — a large-signal rate limit —, a force within tolerance) cannot be added: it is
   reported with the reason, and the optimum stays unverified.
@@ -26,9 +35,12 @@ from __future__ import annotations
 import copy
 
 from .problem import SizingProblem
-from .verify import verify
+from .verify import SLIDING_MOVING, verify
 
 GM_STEP_DB = 1.0
+# the step added to the measured moving-point gap when the NLP's sliding margin target is raised
+MOVING_STEP = {"phase_margin_deg": 0.5, "gain_margin_db": 0.1}
+_UNIT = {"phase_margin_deg": "°", "gain_margin_db": " dB"}
 # a large step is slew-limited when the NLP's slew time (step/slew speed) is at least this fraction of the
 # measured settling time (the cold steps at the thesis's supply pipe: 0.9–1.1); below it the tail after the slew
 # (the proportional error creeping out through the integrator) sets the settling
@@ -57,10 +69,30 @@ def _actions(problem, result, ver, extra, req, slew=None):
     bw_target = result.aux.get("bandwidth_target_hz", req.bandwidth_hz)
     lc = False
     ti_new = None
+    gaps = {}       # margin → (gap centred − moving, corner, label, moving value, centred value), the largest gap
     for c in ver["corners"]:
         k = c["index"]
+        passed = {chk["name"]: chk["passed"] for chk in c["checks"]}
         for chk in c["checks"]:
             if chk["passed"]:
+                continue
+            base, _, rg = chk["name"].partition(":")
+            if rg == SLIDING_MOVING:
+                cen = c["regimes"].get("sliding", {}).get(base)
+                mv = chk["value"]
+                if (chk.get("point") == "moving" and mv is not None and cen is not None and cen > mv
+                        and passed.get(f"{base}:sliding", False)):
+                    if base not in gaps or cen - mv > gaps[base][0]:
+                        gaps[base] = (cen - mv, k, c["corner"]["label"], mv, cen)
+                elif chk.get("point") is None:
+                    unfixable.append(f"{chk['name']}@{k + 1}: the moving-point linearisation failed ({chk.get('note')})")
+                elif chk.get("point") == "centred":
+                    unfixable.append(f"{chk['name']}@{k + 1} = {mv!r} ({chk['requirement']}): the rod does not "
+                                     f"follow the ramp, so this is the centred linearisation the NLP imposes")
+                else:
+                    why = "fails too" if not passed.get(f"{base}:sliding", False) else "is not better"
+                    unfixable.append(f"{chk['name']}@{k + 1} = {mv!r} ({chk['requirement']}): the centred sliding "
+                                     f"row {why} ({cen!r}), so no gap to add to the NLP's sliding target")
                 continue
             if chk["name"].startswith("bandwidth_hz") and chk["value"] is not None and chk["value"] > 0:
                 f1 = float(chk["value"])
@@ -125,10 +157,21 @@ def _actions(problem, result, ver, extra, req, slew=None):
     for chk in ver["checks"]:
         if chk.get("corner") is None and not chk["passed"]:
             unfixable.append(f"{chk['name']} = {chk['value']!r} ({chk['requirement']})")
-    if lc or ti_new is not None:
+    if lc or ti_new is not None or gaps:
         req2 = copy.deepcopy(req)
     if ti_new is not None:
         req2.integral_time_max_s = ti_new
+    if gaps:
+        up = dict(req.nlp_margin_raise.get("sliding", {}))
+        for base, (gap, k, label, mv, cen) in gaps.items():
+            target = getattr(req, base)
+            new = max(up.get(base, 0.0) + MOVING_STEP[base], gap + MOVING_STEP[base])
+            up[base] = new
+            u = _UNIT[base]
+            actions.append(f"{base}:{SLIDING_MOVING} at corner {k + 1} ({label}) {mv:.2f}{u} against the centred "
+                           f"{cen:.2f}{u} (target {target:g}{u}): the NLP's sliding target raised by {new:.3g}{u} to "
+                           f"{target + new:.4g}{u}")
+        req2.nlp_margin_raise = {**req.nlp_margin_raise, "sliding": up}
     if lc:
         req2.gain_margin_db = req.gain_margin_db + GM_STEP_DB
         actions.append(f"limit cycle: gain margin raised to {req2.gain_margin_db:g} dB at every corner")

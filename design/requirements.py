@@ -89,6 +89,11 @@ class Requirements:
     # the quasi-linear gains frozen for one NLP of the describing-regime fixed point (design.describing):
     # Corner → amplitude → table; set by design.describing.solve_describing, never read from a file
     describing_gains: dict = field(default_factory=dict, repr=False, compare=False)
+    # extra margin the NLP imposes in one regime on top of phase_margin_deg / gain_margin_db (regime →
+    # {"phase_margin_deg": Δ°, "gain_margin_db": ΔdB}); set by design.refine when the moving-point sliding rows
+    # of the verification miss a target the centred NLP rows meet, never read from a file; the verification
+    # judges against the targets themselves
+    nlp_margin_raise: dict = field(default_factory=dict, repr=False, compare=False)
     variables: list = field(default_factory=lambda: ["D_piston", "d_rod", "L_la", "K_spring", "F_spring0"])
     bounds: dict = field(default_factory=dict)   # name → (lo, hi) overrides, inside the registry bounds
 
