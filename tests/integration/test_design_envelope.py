@@ -95,9 +95,10 @@ def test_envelope_optimum_holds_at_every_corner_by_the_analysis_code(opt2):
     ver = verify(prob, res, run_nonlinear=False)
     failed = [c for c in ver["checks"] if not c["passed"]]
     assert not failed, failed
-    # both regimes re-linearised at both corners, margins and bandwidth measured there
+    # both regimes re-linearised at both corners (the sliding one also at the margin report's moving point),
+    # margins and bandwidth measured there
     for c in ver["corners"]:
-        assert set(c["regimes"]) == {"rest", "sliding"}
+        assert set(c["regimes"]) == {"rest", "sliding", "sliding_moving"}
         assert c["regimes"]["sliding"]["bandwidth_hz"] >= prob.req.bandwidth_hz * 0.99
         for rg in ("rest", "sliding"):
             assert c["regimes"][rg]["gain_margin_db"] >= prob.req.gain_margin_db - 0.1
