@@ -254,7 +254,7 @@ def verify_corner(problem, params, k, run_nonlinear=True, bandwidth_target=None)
         extra = {"point": mv["point"], "note": mv.get("error") or mv["note"]}
         if mv.get("error"):
             for name in ("phase_margin_deg", "gain_margin_db"):
-                checks.append((f"{name}:{SLIDING_MOVING}", None, f"the moving-point linearisation runs", False, extra))
+                checks.append((f"{name}:{SLIDING_MOVING}", None, "the moving-point linearisation runs", False, extra))
         else:
             pm, gm = mv["phase_margin_deg"], mv["gain_margin_db"]
             where = _point_text(mv)

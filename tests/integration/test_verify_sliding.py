@@ -2,6 +2,8 @@
 of the sliding margins, and the JSON, the report and the printed table agree with the verification's rows."""
 import json
 
+import pytest
+
 from ehsa.cli import main
 
 
@@ -29,3 +31,28 @@ def test_size_outputs_name_the_sliding_point_and_carry_the_moving_point_rows(tmp
     assert "phase_margin_deg:sliding_moving" in text
     report = (out / "design_report.md").read_text()
     assert "| sliding pt |" in report and "moving / moving" in report
+
+
+@pytest.mark.slow
+def test_refine_raises_the_sliding_target_by_the_moving_point_gap_and_the_refined_design_passes():
+    """The 16 default corners with bandwidth 75 Hz, PM 66°, GM 9.6 dB (mass objective): the first optimum's
+    centred sliding GM passes (9.71 dB at 135 °C 20/0.7 MPa) but the moving point's fails (9.47 dB, below 9.6 −
+    0.1); one refine round raises the NLP's sliding GM target by that gap plus 0.1 dB, and every linear check of
+    the re-solved design passes, the moving-point rows included (measured 2026-12-15: 9.47 → 9.67 dB worst)."""
+    from design import load_requirements
+    from design.refine import size_and_verify
+    req = load_requirements()
+    req.bandwidth_hz, req.phase_margin_deg, req.gain_margin_db = 75.0, 66.0, 9.6
+    sv = size_and_verify(req, refine=2, run_nonlinear=False)
+    assert sv["result"].success
+    first = sv["rounds"][0]
+    assert "gain_margin_db:sliding_moving" in first["action"] and "raised by" in first["action"]
+    up = sv["problem"].req.nlp_margin_raise["sliding"]["gain_margin_db"]
+    assert 0.2 < up < 0.6                       # the measured gap (≈ 0.24 dB) plus the 0.1 dB step
+    assert sv["problem"].req.gain_margin_db == 9.6      # the verification's own target is unchanged
+    ver = sv["verification"]
+    failed = [c for c in ver["checks"] if not c["passed"]]
+    assert not failed, failed
+    moving = [c for c in ver["checks"] if c["name"].startswith("gain_margin_db:sliding_moving")]
+    assert len(moving) == 16 and min(c["value"] for c in moving) >= 9.5
+    assert sum(c["point"] == "moving" for c in moving) >= 12    # the −40 °C MIL-PRF-83282 corners may be centred

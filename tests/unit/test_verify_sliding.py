@@ -180,3 +180,22 @@ def test_margins_only_describing_margins_skip_the_bandwidth_search_and_keep_the_
     monkeypatch.setattr(adf, "describing_margins", lambda a, *args, **k: seen.append(k) or {"a": a})
     assert dv.describing_figures(ps, cond, [0.05, 0.5]) == {0.05: {"a": 0.05}, 0.5: {"a": 0.5}}
     assert [k["bandwidth"] for k in seen] == [False, False]
+
+
+def test_a_moving_point_linearisation_that_fails_is_a_failed_row_with_the_error(hot, monkeypatch):
+    import importlib
+    dv = importlib.import_module("design.verify")
+    pb, ps, _ = hot
+
+    def broken(*a, **k):
+        raise RuntimeError("ramp run broke\nsecond line")
+    monkeypatch.setattr(dv, "moving_point_figures", broken)
+    rec = dv.verify_corner(pb, ps, 0, run_nonlinear=False)
+    rows = _rows(rec)
+    for name in ("phase_margin_deg", "gain_margin_db"):
+        r = rows[f"{name}:{SLIDING_MOVING}"]
+        assert not r["passed"] and r["value"] is None and r["note"] == "RuntimeError: ramp run broke"
+    assert rows["phase_margin_deg:sliding"]["passed"] and not rec["linear_ok"]
+    res = SimpleNamespace(aux={"bandwidth_target_hz": pb.req.bandwidth_hz, "slew_fraction": 1.0}, params=ps)
+    _, _, actions, unfixable, _ = _actions(pb, res, {"corners": [rec], "checks": []}, {}, pb.req)
+    assert not actions and all("linearisation failed (RuntimeError: ramp run broke)" in u for u in unfixable)
