@@ -514,6 +514,9 @@ def _per_step_needed(c) -> str:
         if isinstance(k, dict) and "us_per_step" in k:
             floor += (f", IDAS's own work {k['us_per_step'] - pc['functions_us_per_step']:.1f} µs more (C driver, "
                       f"KLU)")
+        # the perf profile quoted in the sine bullet: CasADi's call wrapper and locks 12 %, its clock readings 15 %
+        floor += (f"; CasADi's IDAS step less its wrapper and clock readings (27 % of a step in the perf profile) "
+                  f"would still cost ≈ {0.73 * pc['us_per_step']:.1f} µs")
     return (f"For ≥ 10× on the sine ({sc.get('window_s', 0.2):g}-s window) at ours's {n} steps, a step would have to "
             f"cost ≤ {need:.1f} µs of CPU everything included ({name}: {_s(t_sc)} CPU; ours {_s(t_ours)}, "
             f"{t_ours / n * 1e6:.1f} µs a step){floor}: below what one IDAS step costs with no wrapper at all. "
