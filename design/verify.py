@@ -381,7 +381,7 @@ def verify(problem, result, run_nonlinear=True, progress=None) -> dict:
                 cur = worst.get(nl["id"])
                 if cur is None or nl["value"] > cur["value"]:
                     worst[nl["id"]] = {"value": nl["value"], "corner": c["index"], "label": c["corner"]["label"],
-                                       "passed": nl["passed"]}
+                                       "passed": nl["passed"], "unit": nl.get("unit")}
     failing = [dict(name=cc["name"], corner=cc.get("corner")) for cc in checks if not cc["passed"]]
     for c in corners:
         failing += [dict(name=f"{nl['id']}@{c['index'] + 1}", corner=c["index"]) for nl in c["nonlinear"]

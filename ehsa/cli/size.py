@@ -116,6 +116,45 @@ def _write_params(out: Path, design: dict):
     return path
 
 
+def _pareto_targets(text, objective):
+    """The --pareto bandwidth targets [Hz], or None; a ValueError before any solve when they are not valid."""
+    if text is None:
+        return None
+    try:
+        targets = [float(s) for s in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--pareto = {text!r} is not a comma-separated list of bandwidth targets in Hz "
+                         f"(valid: numbers > 0, e.g. 10,20,30)") from None
+    if not targets or not all(np.isfinite(t) and t > 0 for t in targets):
+        raise ValueError(f"--pareto = {text!r}: every bandwidth target must be a finite number > 0 Hz")
+    if objective == "bandwidth":
+        raise ValueError("--pareto needs --objective mass or volume (the front trades that objective against the "
+                         "bandwidth target; got --objective bandwidth)")
+    return targets
+
+
+# the CLI's engineering units for the registry's SI units (SI inside; mm, mm/s at the edges)
+_EDGE = {"m": (1e3, "mm"), "N/m": (1e-3, "N/mm"), "1/s": (1.0, "1/s"), "N": (1.0, "N")}
+# the units of the verification's worst-case figures (design.verify: SI or %), shown at the CLI edge
+_WORST_UNITS = {"phase_margin_deg": (1.0, "°"), "gain_margin_db": (1.0, "dB"), "max_pole_real_part": (1.0, "1/s"),
+                "bandwidth_hz": (1.0, "Hz"), "inlet_flow_lpm": (1.0, "l/min"), "stall_force_n": (1.0, "N")}
+_NL_UNITS = {"s": (1e3, "ms"), "m": (1e6, "µm"), "%": (1.0, "%")}
+
+
+def _eng(name, value):
+    """A design variable in engineering units with its unit (from the parameter registry)."""
+    from ehsa_sym.parameters import REGISTRY
+    unit = REGISTRY[name].unit if name in REGISTRY else ""
+    scale, shown = _EDGE.get(unit, (1.0, unit))
+    return f"{value * scale:.5g} {shown}".rstrip()
+
+
+def _worst_value(name, w):
+    """A worst-case figure of the verification with its unit."""
+    scale, unit = _WORST_UNITS.get(name.split(":")[0], _NL_UNITS.get(w.get("unit"), (1.0, w.get("unit") or "")))
+    return f"{w['value'] * scale:.4g} {unit}".rstrip()
+
+
 def run(args) -> int:
     from design import load_requirements
     from design.problem import SizingResult
@@ -124,6 +163,7 @@ def run(args) -> int:
     from design.verify import verify
     if args.refine < 0:
         raise ValueError(f"--refine = {args.refine} is invalid: give a number of rounds ≥ 0")
+    targets = _pareto_targets(args.pareto, args.objective)       # checked before any solve or file
     req = load_requirements(args.requirements)
     if args.single_point:
         req.corners = []
@@ -189,12 +229,6 @@ def run(args) -> int:
     figs.append("step_thesis_vs_optimum.png")
     if args.pareto:
         from design.pareto import pareto_front, plot_front
-        try:
-            targets = [float(s) for s in args.pareto.split(",") if s.strip()]
-        except ValueError:
-            raise ValueError(f"--pareto: {args.pareto!r} is not a comma-separated list of numbers (Hz)") from None
-        if args.objective == "bandwidth":
-            raise ValueError("--pareto needs --objective mass or volume")
         message(f"Pareto front over {len(targets)} bandwidth targets ...", args)
         front = pareto_front(req, targets, objective=args.objective, springs=args.springs)
         plot_front(front, out / "pareto.png", args.objective)
@@ -227,7 +261,7 @@ def run(args) -> int:
                       f"{r['phase_margin_deg']:.1f}° at {r['gain_crossover_hz']:.3g} Hz, GM "
                       f"{'—' if gm is None else format(gm, '.2f')} dB at {r['phase_crossover_hz']:.3g} Hz")
         for k, v in res.design.items():
-            print(f"  {k:<10} {v:.6g}   (thesis {thesis[k]:.6g})")
+            print(f"  {k:<10} {_eng(k, v)}   (thesis {_eng(k, thesis[k])})")
         print(f"moving mass {res.aux['moving_mass_kg'] * 1e3:.3f} g (thesis {float(m_th[0]) * 1e3:.3f} g)")
         print("per corner (thesis / optimum; PM, GM the worst over the margin regimes, the sliding regime at the "
               "NLP's centred point and at the margin report's moving point; sliding pt: the point of those rows, "
@@ -247,7 +281,7 @@ def run(args) -> int:
             print(f"  {str(k + 1) + ': ' + row['label']:<28}{cells}")
         print("worst corner of each requirement (optimum):")
         for name, w in ver["worst"].items():
-            print(f"  {name:<28} {w['value']:.4g} at {w['corner'] + 1}: {w['label']}"
+            print(f"  {name:<32} {_worst_value(name, w)} at {w['corner'] + 1}: {w['label']}"
                   f"{'' if w['passed'] else '   FAIL'}")
         print("active constraints:")
         for c in summary["active_constraints"]:
