@@ -95,7 +95,10 @@ _REG: list[Parameter] = [
        (1.0, 30.0), "Vrif_max"),
     _p("coil", "k_amp", 0.8, "-", "coil drive amplifier gain", f"{_D}: k_amp = 0.8", (0.1, 2.0), "k_amp"),
     _p("coil", "R_coil", 500.0, "Ohm", "rated coil resistance (two coils in parallel, per torque motor)",
-       "calibrated to §3.1.1 (8 mA at 5 V: k_amp·5/R = 8 mA)", (50.0, 1e5), "Rc_sv", printed=5e4,
+       "calibrated to §3.1.1 (8 mA at 5 V: k_amp·5/R = 8 mA); the thesis contradicts itself: §3.1.2 (V_rif = "
+       "V_rif,max/10 = 1 V gives x_f,max/10, with i_sv,max = 10 mA at x_f,max) and imax_sv = 10e-3 of the data file "
+       "imply k_amp·10 V/R = 10 mA, R = 800 Ω; 500 Ω drives 16 mA at the 10 V PI limit (50 Hz, 0.5 mm sine: "
+       "0.374 mm / 1.61 ms delay with 500 Ω, 0.324 mm / 2.13 ms with 800 Ω; thesis Fig. 61: 0.45 mm / 2 ms)", (50.0, 1e5), "Rc_sv", printed=5e4,
        reason="printed 5e4 Ω gives 0.08 mA at 5 V, a factor 100 below the 8 mA reported in §3.1.1"),
     _p("coil", "n_turns", 3020.0, "-", "coil turns", f"{_D}: n1_sv = n2_sv = 3020", (100.0, 2e4), "n1_sv"),
     _p("coil", "i_max", 10e-3, "A", "maximum (full-scale) coil current", f"{_D}: imax_sv = 10e-3; §3.1.2",
