@@ -3,7 +3,10 @@
 Two identical coils in parallel: V_com = R·i_k + L·di_k/dt for each, and the
 differential current i_sv = (i_1 − i_2)/2 of §2.1 equals each coil's current.
 The back-EMF term N·dφ/dt of §2.1 is L·di/dt with L = N²/ℛ (Hopkinson's law,
-§2.1).  Steady state: i_sv = k_amp·V_com/R.
+§2.1).  Steady state: i_sv = k_amp·V_com/R.  The *motional* part of N·dφ/dt (the flux
+change as the armature turns) is left out: with the thesis's magnetic data it would be
+of the order of kV and would damp the armature to a corner of a few Hz, so the data are
+not those of a lossless transducer (docs/model.md, known limitations).
 """
 from __future__ import annotations
 
