@@ -185,13 +185,17 @@ _REG: list[Parameter] = [
     # ---------------- receivers §2.3 -----------------------------------------------------------
     _p("receiver", "d_r", 0.279e-3, "m", "receiver hole diameter", f"{_D}: d_r", (5e-5, 1e-3), "d_r"),
     _p("receiver", "k_rr", 1.93, "-", "receiver flow radius / hole radius",
-       "calibrated to the ramp lag (0.8 ms, Fig. 58) and the 50 Hz sine delay (2 ms, Fig. 61)", (0.5, 3.0),
+       "calibrated to the ramp lag (0.8 ms, Fig. 58) and the 50 Hz sine delay (2 ms, Fig. 61) with the bridge "
+       "receiver model, the only one whose flows it sets; the default momentum model uses the jet radius "
+       "(Cd_jet, Cv_jet, S_jet, NSD) and the geometric mouth d_r/2 instead, and k_rr enters there only the "
+       "passage-area outputs (a_dx, a_sx), Fig. 51's check and the equilibrium's first guess", (0.5, 3.0),
        "r_r", printed=1.5,
        reason=("with the printed 1.5 the flow gain is high and the flow limit late: ramp lag 0.37 ms and "
                "sine delay 0.8 ms against the reported 0.8 ms and 2 ms; 1.93 gives 0.61 ms and 2.44 ms, "
                "balancing the two figures, which pull the flow limit in opposite directions "
                "(the receiver flow radius is itself an empirical factor of the data file)")),
-    _p("receiver", "k_rjp", 1.3069 * 1.5, "-", "jet flow radius / nozzle radius", f"{_D}: r_jp = d_jet/2·1.3069·1.5",
+    _p("receiver", "k_rjp", 1.3069 * 1.5, "-", "jet flow radius / nozzle radius (bridge receiver model; the momentum model's jet radius is jet_radius())",
+       f"{_D}: r_jp = d_jet/2·1.3069·1.5",
        (0.5, 4.0)),
     _p("receiver", "e_jp", 1e-7, "m", "distance between the two receiver holes (bridge)", f"{_D}: e_jp = 0.0001e-3",
        (0.0, 1e-4), "e_jp"),
