@@ -21,6 +21,7 @@
 #include <sunmatrix/sunmatrix_dense.h>
 #include <sunmatrix/sunmatrix_sparse.h>
 #include "ehsa_drv.h"
+#include "idas_data.h"
 
 static int nx, nz, nq, nu;
 static double *q, *inp, *fx, *fz, *work, cj_arg, t_arg;
@@ -39,8 +40,7 @@ static int residual(realtype t, N_Vector yy, N_Vector yp, N_Vector rr, void *dat
   bind(yy, t, 0.0);
   outs[0] = fx; outs[1] = fz;
   if (ehsa_drv_f(args, outs, iwork, work, 0)) return -1;
-  for (int i = 0; i < nx; i++) r[i] = yd[i] - fx[i];
-  for (int i = 0; i < nz; i++) r[nx + i] = fz[i];
+  ehsa_pack_residual(r, yd, fx, fz, nx, nz);
   return 0;
 }
 
@@ -62,25 +62,14 @@ static int jac_dense(realtype t, realtype cj, N_Vector yy, N_Vector yp, N_Vector
   return ehsa_drv_jd(args, outs, iwork, work, 0) ? -1 : 0;
 }
 
-static int read_vec(FILE *f, double *a, int n) {
-  for (int i = 0; i < n; i++)
-    if (fscanf(f, "%lf", &a[i]) != 1) return 1;
-  return 0;
-}
-
 int main(int argc, char **argv) {
   if (argc < 8) { fprintf(stderr, "usage: idas_driver DATA T_END RTOL ATOL MAX_STEP LINSOL REPS\n"); return 2; }
-  FILE *f = fopen(argv[1], "r");
-  if (!f || fscanf(f, "%d %d %d %d", &nx, &nz, &nq, &nu) != 4) { fprintf(stderr, "bad data file\n"); return 2; }
+  ehsa_run_data d;
+  if (ehsa_read_run_data(argv[1], &d)) { fprintf(stderr, "bad data file\n"); return 2; }
+  nx = d.nx; nz = d.nz; nq = d.np; nu = d.nu; q = d.p; inp = d.u;
+  double *y0 = d.y0, *yd0 = d.yd0, *fac = d.fac;
   double t_end = atof(argv[2]), rtol = atof(argv[3]), atol = atof(argv[4]), hmax = atof(argv[5]);
   int klu = atoi(argv[6]), reps = atoi(argv[7]), ix = argc > 8 ? atoi(argv[8]) : 0, n = nx + nz;
-  double *y0 = malloc(n * sizeof(double)), *yd0 = calloc(n, sizeof(double)), *fac = malloc(n * sizeof(double));
-  q = malloc((nq + 1) * sizeof(double)); inp = malloc((nu + 1) * sizeof(double));
-  if (read_vec(f, y0, n) || read_vec(f, yd0, nx) || read_vec(f, q, nq) || read_vec(f, inp, nu) || read_vec(f, fac, n)) {
-    fprintf(stderr, "bad data file\n");
-    return 2;
-  }
-  fclose(f);
   casadi_int sz_arg, sz_res, sz_iw = 0, sz_w = 0, a, r, iw, w;
   ehsa_drv_f_work(&sz_arg, &sz_res, &iw, &w); sz_iw = iw; sz_w = w;
   ehsa_drv_j_work(&a, &r, &iw, &w); if (iw > sz_iw) sz_iw = iw; if (w > sz_w) sz_w = w;

@@ -19,6 +19,7 @@
 #include <sunlinsol/sunlinsol_dense.h>
 #include <sunmatrix/sunmatrix_dense.h>
 #include "ehsa_dae.h"
+#include "idas_data.h"
 
 static int nx, nz, np_, nu;
 static double *par, *inp, *fx, *fz, *work;
@@ -36,8 +37,7 @@ static int residual(realtype t, N_Vector yy, N_Vector yp, N_Vector rr, void *dat
   bind(y, &tt);
   outs[0] = fx; outs[1] = fz;
   if (ehsa_dae_f(args, outs, iwork, work, 0)) return -1;
-  for (int i = 0; i < nx; i++) r[i] = yd[i] - fx[i];
-  for (int i = 0; i < nz; i++) r[nx + i] = fz[i];
+  ehsa_pack_residual(r, yd, fx, fz, nx, nz);
   return 0;
 }
 
@@ -52,24 +52,15 @@ static int jacobian(realtype t, realtype cj, N_Vector yy, N_Vector yp, N_Vector 
   return 0;
 }
 
-static int read_vec(FILE *f, double *a, int n) {
-  for (int i = 0; i < n; i++)
-    if (fscanf(f, "%lf", &a[i]) != 1) return 1;
-  return 0;
-}
-
 int main(int argc, char **argv) {
   if (argc < 10) { fprintf(stderr, "usage: idas_monitor DATA T_END RTOL ATOL MAX_STEP MAX_ORDER OUT IX IV\n"); return 2; }
-  FILE *f = fopen(argv[1], "r");
-  if (!f || fscanf(f, "%d %d %d %d", &nx, &nz, &np_, &nu) != 4) { fprintf(stderr, "bad data file\n"); return 2; }
+  ehsa_run_data d;
+  if (ehsa_read_run_data(argv[1], &d)) { fprintf(stderr, "bad data file\n"); return 2; }
+  nx = d.nx; nz = d.nz; np_ = d.np; nu = d.nu; par = d.p; inp = d.u;
+  double *y0 = d.y0, *yd0 = d.yd0, *fac = d.fac;
   double t_end = atof(argv[2]), rtol = atof(argv[3]), atol = atof(argv[4]), hmax = atof(argv[5]);
   int max_order = atoi(argv[6]), ix = atoi(argv[8]), iv = atoi(argv[9]);
   int n = nx + nz;
-  double *y0 = malloc(n * sizeof(double)), *yd0 = calloc(n, sizeof(double)), *fac = malloc(n * sizeof(double));
-  par = malloc(np_ * sizeof(double)); inp = malloc(nu * sizeof(double));
-  if (read_vec(f, y0, n) || read_vec(f, yd0, nx) || read_vec(f, par, np_) || read_vec(f, inp, nu) ||
-      read_vec(f, fac, n)) { fprintf(stderr, "bad data file\n"); return 2; }
-  fclose(f);
   casadi_int a1, r1, i1, w1, a2, r2, i2, w2;
   ehsa_dae_f_work(&a1, &r1, &i1, &w1);
   ehsa_dae_j_work(&a2, &r2, &i2, &w2);

@@ -70,23 +70,25 @@ def _setup_data(name: str, t_end: float, params=None):
     return (f, fj), "\n".join(lines) + "\n", names, names.index("x"), names.index("v"), m
 
 
-def _build(funcs, workdir: Path) -> Path:
-    """Generate the DAE's C and compile the monitor (kept in ``workdir`` by a hash of the code)."""
-    cg = ca.CodeGenerator("ehsa_dae.c", {"with_header": True})
+def _build(funcs, workdir: Path, program: str = "idas_monitor", gen: str = "ehsa_dae", include=(),
+           libs=tuple(_LIBS)) -> Path:
+    """Generate the functions' C as ``gen``.c and compile ``bench/<program>.c`` with it (kept in ``workdir``
+    by a hash of the code), with the ``jit`` path's flags."""
+    from analysis.compiled import COMPILE_FLAGS, compiler
+    cg = ca.CodeGenerator(f"{gen}.c", {"with_header": True})
     for fn in funcs:
         cg.add(fn)
     cg.generate(str(workdir) + os.sep)
-    src = (HERE / "idas_monitor.c").read_text() + (workdir / "ehsa_dae.c").read_text()
-    exe = workdir / f"idas_monitor_{hashlib.sha256(src.encode()).hexdigest()[:12]}"
+    src = (HERE / f"{program}.c").read_text() + (HERE / "idas_data.h").read_text() + (workdir / f"{gen}.c").read_text()
+    exe = workdir / f"{program}_{hashlib.sha256(src.encode()).hexdigest()[:12]}"
     if not exe.exists():
-        from analysis.compiled import compiler
-        cmd = [compiler(), "-O2", "-o", str(exe), str(HERE / "idas_monitor.c"), str(workdir / "ehsa_dae.c"),
-               f"-I{workdir}"]
+        cmd = [compiler(), *COMPILE_FLAGS, "-o", str(exe), str(HERE / f"{program}.c"), str(workdir / f"{gen}.c"),
+               f"-I{workdir}", f"-I{HERE}", *include]
         if os.environ.get("SUNDIALS_INCLUDE"):
             cmd.append(f"-I{os.environ['SUNDIALS_INCLUDE']}")
-        p = subprocess.run(cmd + _LIBS, capture_output=True, text=True)
+        p = subprocess.run(cmd + list(libs), capture_output=True, text=True)
         if p.returncode != 0:
-            raise RuntimeError(f"idas_monitor did not build: {p.stderr[-800:]}")
+            raise RuntimeError(f"{program} did not build: {p.stderr[-800:]}")
     return exe
 
 
@@ -217,22 +219,11 @@ def driver_cost(name: str = "sine", t_end: float = 1.0, reps: int = 5, rtol=C.OU
         why = "SUNDIALS' KLU interface or SuiteSparse's KLU headers not found (apt-get install libsundials-dev)"
     if why:
         return {"status": f"skipped: {why}"}
-    from analysis.compiled import COMPILE_FLAGS, compiler
+    from analysis.compiled import COMPILE_FLAGS
     funcs, data, nnz, ix, x_scale = _driver_setup(name, t_end)
     tmp = Path(workdir or tempfile.mkdtemp(prefix="ehsa-idasdrv-"))
     tmp.mkdir(parents=True, exist_ok=True)
-    cg = ca.CodeGenerator("ehsa_drv.c", {"with_header": True})
-    for fn in funcs:
-        cg.add(fn)
-    cg.generate(str(tmp) + os.sep)
-    src = (HERE / "idas_driver.c").read_text() + (tmp / "ehsa_drv.c").read_text()
-    exe = tmp / f"idas_driver_{hashlib.sha256(src.encode()).hexdigest()[:12]}"
-    if not exe.exists():
-        cmd = [compiler(), *COMPILE_FLAGS, "-o", str(exe), str(HERE / "idas_driver.c"), str(tmp / "ehsa_drv.c"),
-               f"-I{tmp}", "-I/usr/include/suitesparse"]
-        p = subprocess.run(cmd + _KLU_LIBS + _LIBS, capture_output=True, text=True)
-        if p.returncode != 0:
-            raise RuntimeError(f"idas_driver did not build: {p.stderr[-800:]}")
+    exe = _build(funcs, tmp, "idas_driver", "ehsa_drv", ["-I/usr/include/suitesparse"], _KLU_LIBS + _LIBS)
     atomic_write_text(tmp / "data.txt", data)
     out = {"status": "ok", "scenario": name, "t_end_s": t_end, "reps": reps, "rtol": rtol, "atol": atol,
            "newton_matrix_nnz": nnz, "flags": list(COMPILE_FLAGS)}
