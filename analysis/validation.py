@@ -30,7 +30,7 @@ from typing import Callable
 import numpy as np
 
 from ehsa_sym import ParameterSet
-from ehsa_sym.actuator import piston_area, seal_friction_level
+from ehsa_sym.actuator import piston_area, seal_friction_level, spring_force
 
 from . import metrics
 from .signals import Sine, Step, Table, Trapezoid
@@ -382,24 +382,106 @@ def flow(out=None, params=None) -> ScenarioResult:
     return ScenarioResult("flow", "Flow rate (§3.1.3, Figs. 14, 52, 53)", checks, figs)
 
 
+SETTLED_WINDOW = 0.2     # the last fraction of a run (of the hold, for the trapezoid) a steady-state check looks at
+PERIODIC_TOL = 0.01      # a sine response repeats with the input's period to 1 % of the set-point amplitude
+
+
+def settled_error(t, x, x_set, t_from, t_to=None):
+    """The steady-state error over a settled window, not at one sample.
+
+    Parameters
+    ----------
+    t, x, x_set : arrays
+        Time [s], rod position and set point [m].
+    t_from, t_to : float
+        The window [s] (``t_to`` default: the end of the run).
+
+    Returns
+    -------
+    error : float
+        The signed error x − x_set [m] of the largest magnitude in the window: a rod that oscillates about
+        the set point, or creeps toward it, is judged by its worst sample there.
+    peak_to_peak : float
+        max x − min x over the window [m] (the size of an oscillation, or of the creep).
+    """
+    t = np.asarray(t, float)
+    m = (t >= t_from) & (t <= (t[-1] if t_to is None else t_to))
+    e = np.asarray(x, float)[m] - np.asarray(x_set, float)[m]
+    k = int(np.argmax(np.abs(e)))
+    xm = np.asarray(x, float)[m]
+    return float(e[k]), float(np.max(xm) - np.min(xm))
+
+
+def period_mismatch(t, x, freq, t_from):
+    """Largest |x(t) − x(t − 1/freq)| [m] for t ≥ t_from + 1/freq: zero for a response that repeats with the
+    input's period; an oscillation at a frequency of its own (a limit cycle) makes it about its peak-to-peak."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    period = 1.0 / freq
+    m = t >= t_from + period
+    return float(np.max(np.abs(x[m] - np.interp(t[m] - period, t, x))))
+
+
+def _springs_in_use():
+    return MODEL_OPTIONS.get("springs", "caged")
+
+
+def spring_hold_note(pc, x_hold, springs, area):
+    """Why a held position needs a load pressure: the centring springs' force at ``x_hold`` (§2.4) in words."""
+    f = abs(float(spring_force(pc, x_hold, springs)))
+    other = "opposed" if springs == "caged" else "caged"
+    f_other = abs(float(spring_force(pc, x_hold, other)))
+    law = "F_spring0 + K·x" if springs == "caged" else "2K·x (no net preload)"
+    return (f"the {springs} springs need {law} ≈ {f:.0f} N at {x_hold * 1e3:g} mm: a {f / area / 1e6:.2f} MPa hold "
+            f"(with {other} springs {f_other:.0f} N)")
+
+
 def step(out=None, params=None) -> ScenarioResult:
-    """§3.1.4, Figs. 54–56: 1.5 mm step, 1 s."""
+    """§3.1.4, Figs. 54–56: 1.5 mm step, 1 s.
+
+    The steady-state error is the worst over the last ``SETTLED_WINDOW`` of the run, and the step counts as
+    settled only when it stays in the 2 % band over that whole window: a rod that oscillates about the set
+    point fails both.
+    """
     params = ParameterSet() if params is None else params
-    r = _simulate(Step(1.5e-3), t_end=1.0, conditions=THESIS, params=params, dt_out=2e-5, scenario="step 1.5 mm")
-    sm = metrics.step_metrics(r.t, r["x"], 1.5e-3)
-    ess = float(r["x"][-1] - 1.5e-3)
+    t_end, target = 1.0, 1.5e-3
+    r = _simulate(Step(target), t_end=t_end, conditions=THESIS, params=params, dt_out=2e-5, scenario="step 1.5 mm")
+    sm = metrics.step_metrics(r.t, r["x"], target)
+    t_win = t_end * (1 - SETTLED_WINDOW)
+    ess, pp = settled_error(r.t, r["x"], r["x_set"], t_win)
+    ts = sm["settling_time"]
+    settled = bool(math.isfinite(ts) and ts <= t_win)
+    pc = THESIS.apply(params)
+    ok_ss = bool(abs(ess) <= 0.005 * target)
+    win = f"the last {t_end * SETTLED_WINDOW:g} s"
+    if not settled:
+        ss_note = (f"not settled: the rod moves {pp * 1e6:.3g} µm peak-to-peak over {win} (worst error there "
+                   f"{ess * 1e6:.4g} µm, {float(r['x'][-1] - target) * 1e6:.4g} µm at {t_end:g} s)")
+    else:
+        ss_note = (f"worst error over {win}; {float(r['x'][-1] - target) * 1e6:.4g} µm at {t_end:g} s. "
+                   + spring_hold_note(pc, target, _springs_in_use(), float(piston_area(pc)))
+                   + f"; the PI's integral time constant K_p/K_i = {pc['K_p']:.4g}/{pc['K_i']:.4g} s⁻¹ ≈ "
+                   f"{pc['K_p'] / pc['K_i']:.3g} s removes the proportional error it leaves"
+                   + (" far slower than the run" if pc["K_p"] / pc["K_i"] > t_end else ""))
+    os_pct = sm["overshoot_pct"]
+    os_ok = bool(0 < os_pct < 10)
+    os_note = "" if os_ok else (
+        f"{'no overshoot' if os_pct == 0 else f'{os_pct:.3g} % overshoot'}: the rod's peak is "
+        f"{float(np.max(r['x'])) * 1e3:.4g} mm for the 1.5 mm set point; Fig. 55 shows a slight overshoot")
+    if not settled:
+        ts_note = (f"not settled: the rod is outside the 2 % band at {ts * 1e3:.4g} ms, within {win}"
+                   if math.isfinite(ts) else f"not settled: the rod is outside the 2 % band at the end of the run")
+    else:
+        ts_note = ""
     checks = [
-        Check("step_overshoot", "step 1.5 mm: slight overshoot (Fig. 55)", "0 < OS < 10", sm["overshoot_pct"], "%",
-              "0 < OS < 10 %", bool(0 < sm["overshoot_pct"] < 10)),
-        Check("step_ss_error", "step 1.5 mm: zero steady-state error at 1 s (Fig. 55)", 0.0, ess * 1e6, "µm",
-              "|e| ≤ 0.5 % of the step (7.5 µm)", bool(abs(ess) <= 0.005 * 1.5e-3),
-              "the caged springs need F_spring0 + K·x ≈ 115 N at 1.5 mm: a 1.45 MPa hold, i.e. ≈ 13 µm of jet-pipe "
-              "deflection and ≈ 0.8 V of proportional error at the printed K_p; the printed K_i = 1.27 s⁻¹ (integral "
-              "time constant K_p/K_i ≈ 26 s) removes it far slower than 1 s (with opposed springs the hold is 30 N)"),
+        Check("step_overshoot", "step 1.5 mm: slight overshoot (Fig. 55)", "0 < OS < 10", os_pct, "%",
+              "0 < OS < 10 %", os_ok, os_note),
+        Check("step_ss_error", "step 1.5 mm: zero steady-state error, worst over the last 0.2 s (Fig. 55)", 0.0,
+              ess * 1e6, "µm", "|e| ≤ 0.5 % of the step (7.5 µm) over the last 0.2 s", ok_ss and settled, ss_note),
         Check("step_rise_time", "step 1.5 mm: rise time 10–90 % (reported)", None, sm["rise_time"] * 1e3, "ms",
               "reported", True),
-        Check("step_settling_time", "step 1.5 mm: settling time, 2 % band (reported)", None,
-              sm["settling_time"] * 1e3, "ms", "reported", True),
+        Check("step_settling_time", "step 1.5 mm: settling time, 2 % band (reported; must settle)", None,
+              ts * 1e3 if settled else None, "ms", "reported; in the band over the last 0.2 s", settled, ts_note),
         Check("max_voltage", "controller output stays within the 10 V maximum voltage (requirements table)", 10.0,
               float(np.max(np.abs(r["v_com"]))), "V", "≤ 10 V", bool(np.max(np.abs(r["v_com"])) <= 10.0 + 1e-9)),
     ]
@@ -420,19 +502,29 @@ def trapezoid(out=None, params=None) -> ScenarioResult:
     t2 = t1 + 0.3
     lag_down = metrics.ramp_lag(r.t, r["x"], r["x_set"], t2 + 0.3 * t_ramp, t2 + 0.95 * t_ramp)
     lag = 0.5 * (lag_up + lag_down)
-    hold_end = np.interp(t2 - 1e-4, r.t, r["x"])
-    e_hold = float(hold_end - amp)
+    hold = 0.3
+    # the worst error over the last SETTLED_WINDOW of the hold (not one sample at its end)
+    e_hold, pp_hold = settled_error(r.t, r["x"], r["x_set"], t2 - SETTLED_WINDOW * hold, t2 - 1e-4)
     a = float(piston_area(params))
+    pc_t = THESIS.apply(params)
     v_max = float(np.max(np.abs(r["v"])))
     checks = [
         Check("trap_lag", "trapezoid −2 mm: lag between set and position on the ramps (Fig. 58)", 0.8, lag * 1e3, "ms",
               "±25 %", _rel(lag, 0.8e-3, 0.25), f"ramp rate {TRAPEZOID_RATE} m/s (not printed; chosen); "
-              f"ramp-up {lag_up * 1e3:.3f} ms, ramp-down {lag_down * 1e3:.3f} ms"),
-        Check("trap_ss_error", "trapezoid −2 mm: zero steady-state error at the end of the hold (Fig. 57)", 0.0,
-              e_hold * 1e6, "µm", "|e| ≤ 0.5 % of 2 mm (10 µm)", bool(abs(e_hold) <= 0.005 * 2e-3)),
+              f"ramp-up {lag_up * 1e3:.3f} ms, ramp-down {lag_down * 1e3:.3f} ms"
+              + ("" if _rel(lag, 0.8e-3, 0.25) else
+                 f"; their mean {lag * 1e3:.3f} ms is outside 0.6–1.0 ms")),
+        Check("trap_ss_error", "trapezoid −2 mm: zero steady-state error, worst over the end of the hold (Fig. 57)",
+              0.0, e_hold * 1e6, "µm", f"|e| ≤ 0.5 % of 2 mm (10 µm) over the last {SETTLED_WINDOW * hold * 1e3:g} ms "
+              "of the hold", bool(abs(e_hold) <= 0.005 * 2e-3),
+              "" if abs(e_hold) <= 0.005 * 2e-3 else
+              (f"the rod moves {pp_hold * 1e6:.3g} µm peak-to-peak over the last {SETTLED_WINDOW * hold * 1e3:g} ms "
+               "of the hold; " + spring_hold_note(pc_t, amp, _springs_in_use(), a))),
         Check("trap_flow_limit", "ramp rate within the actuator's flow limit", "< 1",
               TRAPEZOID_RATE * a / (a * v_max) if v_max > 0 else math.nan, "-", "required/peak reached flow ≤ 1",
-              bool(v_max >= TRAPEZOID_RATE * 0.999)),
+              bool(v_max >= TRAPEZOID_RATE * 0.999),
+              "" if v_max >= TRAPEZOID_RATE * 0.999 else
+              f"the rod's peak speed {v_max * 1e3:.3g} mm/s is below the ramp rate {TRAPEZOID_RATE * 1e3:g} mm/s"),
     ]
     figs = _response_figures(r, out, "trapezoid", ("Trapezoid −2 mm (Fig. 57)", "Trapezoid, ramp zoom (Fig. 58)",
                                                    "SCAS dashboard, trapezoid (Fig. 59)"),
@@ -451,16 +543,44 @@ def sine(out=None, params=None) -> ScenarioResult:
     delay = metrics.delay_by_xcorr(r.t[m], r["x_set"][m], r["x"][m], 1 / f / 2)
     a1, ph1, _ = metrics.fundamental(r.t[m], r["x"][m], f)
     a0, ph0, _ = metrics.fundamental(r.t[m], r["x_set"][m], f)
+    # an attenuation or a delay means something only for a response that repeats with the input: a rod that
+    # oscillates at a frequency of its own (a limit cycle) fails both checks
+    mismatch = period_mismatch(r.t, r["x"], f, 0.5)
+    periodic = bool(mismatch <= PERIODIC_TOL * 0.5e-3)
+    per = (f"; the response repeats with the 20 ms period to {mismatch * 1e6:.2g} µm" if periodic else
+           f"; NOT periodic: x(t) and x(t − 20 ms) differ by up to {mismatch * 1e6:.3g} µm (> "
+           f"{PERIODIC_TOL * 0.5e-3 * 1e6:g} µm): the rod oscillates at a frequency of its own")
+    ok_att = bool(abs(att - 10.0) <= 5.0)
+    ok_del = _rel(delay, 2e-3, 0.25)
     checks = [
         Check("sine_attenuation", "sine 0.5 mm, 50 Hz: attenuation of the peak amplitude (Fig. 61)", 10.0, att, "%",
-              "±5 points", bool(abs(att - 10.0) <= 5.0), f"fundamental amplitude {a1 * 1e3:.3f} mm "
-              f"({(1 - a1 / a0) * 100:.1f} % attenuation); the response is rate-limited by the jet-pipe flow"),
-        Check("sine_delay", "sine 0.5 mm, 50 Hz: time delay (Fig. 61)", 2.0, delay * 1e3, "ms", "±25 %",
-              _rel(delay, 2e-3, 0.25), f"phase of the fundamental: {math.degrees(ph0 - ph1):.1f}°"),
+              "±5 points; periodic", ok_att and periodic, f"fundamental amplitude {a1 * 1e3:.3f} mm "
+              f"({(1 - a1 / a0) * 100:.1f} % attenuation); the response is rate-limited by the jet-pipe flow" + per
+              + ("" if ok_att else f"; {att:.3g} % is outside 5–15 %")),
+        Check("sine_delay", "sine 0.5 mm, 50 Hz: time delay (Fig. 61)", 2.0, delay * 1e3, "ms", "±25 %; periodic",
+              ok_del and periodic, f"phase of the fundamental: {math.degrees(ph0 - ph1):.1f}°" + per
+              + ("" if ok_del else f"; {delay * 1e3:.3g} ms is outside 1.5–2.5 ms")),
     ]
     figs = _response_figures(r, out, "sine", ("Sine 0.5 mm, 50 Hz (Fig. 60)", "Sine, zoom (Fig. 61)",
                                               "SCAS dashboard, sine (Fig. 62)"), (900, 960)) if out else []
     return ScenarioResult("sine", "Sine 0.5 mm at 50 Hz (Figs. 60–62)", checks, figs)
+
+
+def _scas_off_note(pc, f_run, x_end, mono):
+    """Where and why the rod stops after SCAS OFF, in the words of the spring arrangement in use (§2.4)."""
+    springs = _springs_in_use()
+    if springs == "caged":
+        why = (f"caged springs: the preload F_spring0 = {pc['F_spring0']:.4g} N against the unpressurised seal "
+               f"friction ({f_run:.1f} N running); inside the cage clearance (±{pc['c_cage'] * 1e3:.3f} mm) no "
+               "spring acts, and stiction holds the rod where it stops")
+    else:
+        why = (f"opposed springs: their net force 2K·x (K = {pc['K_spring']:.4g} N/m, no net preload) falls toward "
+               f"zero at the centre, where the unpressurised seal friction ({f_run:.1f} N running) can stop the rod "
+               "short of it")
+    end = f"x(1 s) = {x_end * 1e3:.4g} mm"
+    if not mono:
+        end += "; the return is not monotone"
+    return f"{end}; {why}"
 
 
 def scas_off(out=None, params=None) -> ScenarioResult:
@@ -476,10 +596,7 @@ def scas_off(out=None, params=None) -> ScenarioResult:
     mono = bool(np.all(np.diff(r["x"][r.t > 0.05]) <= give))
     checks = [Check("scas_off_recentre", "SCAS OFF: the springs bring the rod back to centre (within 1 s)",
                     "→ 0", x_end * 1e3, "mm", "monotone, |x(1 s)| < 15 % of 1.5 mm",
-                    bool(mono and abs(x_end) < 0.15 * 1.5e-3),
-                    f"caged springs: the preload beats the unpressurised seal stiction ({f_run:.1f} N running) all the "
-                    f"way in; the rod stops in the cage clearance (±{pc['c_cage'] * 1e3:.3f} mm), where no spring acts, "
-                    "and stiction holds it there")]
+                    bool(mono and abs(x_end) < 0.15 * 1.5e-3), _scas_off_note(pc, f_run, x_end, mono))]
     figs = []
     if out:
         from .plots import position_plot

@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from analysis.report import headline, rows, write_validation_report
+from analysis.report import headline, reason, rows, write_validation_report
 from analysis.validation import SCENARIOS, run_all
 from .common import params_from
 from .progress import Progress
@@ -37,6 +37,13 @@ def add_parser(sub):
     return p
 
 
+def _model_text(c) -> str:
+    """The model's figure and unit for the console table; ``—`` for a figure that is not defined (not settled)."""
+    if c.model is None:
+        return "—"
+    return f"{c.model if not isinstance(c.model, float) else f'{c.model:.4g}'} {c.unit}"
+
+
 def run(args) -> int:
     only = None
     if args.only:
@@ -61,7 +68,8 @@ def run(args) -> int:
     bar.done()
     report = write_validation_report(results, out, {"torque law": args.torque_law, "receivers": args.receiver_model,
                                                      "friction": args.friction_law, "springs": args.springs,
-                                                     "parameter overrides": args.params or "none"})
+                                                     "parameter overrides": args.params or "none"},
+                                     strict=args.strict)
     checks = rows(results)
     if args.json:
         keys = ("id", "description", "thesis", "model", "unit", "tolerance", "status", "passed", "contradiction")
@@ -69,10 +77,12 @@ def run(args) -> int:
     else:
         for c in checks:
             print(f"{c.status.upper() if c.status != 'contradiction' else 'CONTRA':<7}{c.id:<22} thesis "
-                  f"{'—' if c.thesis is None else str(c.thesis):<16} model {c.model if not isinstance(c.model, float) else f'{c.model:.4g}'} {c.unit}"
+                  f"{'—' if c.thesis is None else str(c.thesis):<16} model {_model_text(c)}"
                   + (f"  [{c.contradiction}]" if c.contradiction is not None else ""))
+            if c.status == "fail":
+                print(f"{'':<7}reason: {reason(c)}")
     n_fail = sum(c.status == "fail" for c in checks)
     if args.strict:
         n_fail += sum(c.status == "contradiction" for c in checks)
-    print(f"{headline(checks)}; report: {report}", file=sys.stderr)
+    print(f"{headline(checks, args.strict)}; report: {report}", file=sys.stderr)
     return 1 if n_fail else 0
