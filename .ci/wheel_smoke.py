@@ -145,7 +145,7 @@ def main(argv=None) -> int:
         d = json.loads(r.stdout)
         assert d["regime"] == "describing" and d["amplitude"] == 0.2 and d["gain_margin_db"] > 0
         r = run([ehsa, "report", "margins", "--quick", "--regimes", "rest,sliding", "--workers", "1", "--json",
-                 "--out", "rep"], cwd=work, env=env)
+                 "--out", "rep"], cwd=work, env=env, ok=(0, 1))     # exit 1: a §3.2 target fails (docs/margins_envelope.md)
         d = json.loads(r.stdout)
         assert d["n_evaluations"] == 18 and d["targets"]["phase_margin_deg"]["worst"] is not None
         assert (work / "rep" / "margins_envelope.html").exists()

@@ -63,6 +63,12 @@ class _Signal:
     def breakpoints(self, t_end):
         return sorted({s.t_start for s in self.segments(t_end)} | {t_end})
 
+    def peak(self) -> tuple[str, float]:
+        """(name, value [m]) of the set point's largest excursion |x_set|, named as the signal's own field
+        (``amplitude``; ``offset + amplitude`` of a sine; ``value`` of a table): what
+        :func:`analysis.simulation.simulate` holds within the end stops."""
+        return "amplitude", abs(float(getattr(self, "amplitude", 0.0)))
+
 
 @dataclass(frozen=True)
 class Step(_Signal):
@@ -148,6 +154,11 @@ class Sine(_Signal):
     def initial_value(self):
         return self.offset
 
+    def peak(self):
+        if self.offset == 0:
+            return "amplitude", abs(self.amplitude)
+        return "offset + amplitude", abs(self.offset) + abs(self.amplitude)
+
     def segments(self, t_end):
         return [Segment(0.0, math.inf, c0=self.offset, amp=self.amplitude, freq=self.frequency)]
 
@@ -175,6 +186,9 @@ class Table(_Signal):
 
     def initial_value(self):
         return self.values[0]
+
+    def peak(self):
+        return "value", float(np.max(np.abs(self.values)))
 
     def segments(self, t_end):
         t, v = self.times, self.values

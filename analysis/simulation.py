@@ -1000,11 +1000,21 @@ def _external_force(f_ext, tt: np.ndarray) -> np.ndarray:
     return vals
 
 
+def _check_setpoint_within_stops(sig, params):
+    """ValueError unless the set point's largest excursion lies within the end stops ±k_LeM·L_la (§2.4)."""
+    name, peak = sig.peak()
+    lim = float(params["k_LeM"]) * float(params["L_la"])
+    if peak > lim * (1 + 1e-12):
+        raise ValueError(f"set-point {name} = {peak:g} m ({peak * 1e3:g} mm) is outside the valid range "
+                         f"[-{lim:.6g}, {lim:.6g}] m (±k_LeM·L_la = ±{lim * 1e3:.4g} mm, the end stops of the "
+                         "parameters in use)")
+
+
 def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = None,
              params: ParameterSet | None = None, *, drive: str = "closed", drive_value=None,
              scas=True, f_ext=0.0, dt_out: float = 1e-4, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
              chunk: float | None = None, model_options: dict | None = None, scenario: str = "",
-             initial=None) -> SimulationResult:
+             initial=None, allow_beyond_stops: bool = False) -> SimulationResult:
     """Simulate the EHSA.
 
     Parameters
@@ -1051,6 +1061,10 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
         integrators.
     initial : (x0, z0) or None
         Scaled initial state; default: the equilibrium at the initial set point.
+    allow_beyond_stops : bool
+        A closed-loop set point must stay within the end stops, |x_set| ≤ k_LeM·L_la (§2.4, Fig. 41) of the
+        parameters in use, or a ValueError naming the signal's amplitude is raised before any integration;
+        ``True`` lets it through (to study the rod held on its stop).
 
     Returns
     -------
@@ -1084,6 +1098,8 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     tt = np.arange(U.shape[1]) * dt
     if drive == "closed":
         sig = as_signal(Step(0.0) if setpoint is None else setpoint)
+        if not allow_beyond_stops:
+            _check_setpoint_within_stops(sig, params)
         for seg in sig.segments(t_end):
             # the segment applies on grid intervals whose start lies in [t_start, t_stop)
             m = (tt >= seg.t_start - 0.5 * dt) & (tt < seg.t_stop - 0.5 * dt)

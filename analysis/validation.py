@@ -458,10 +458,10 @@ def step(out=None, params=None) -> ScenarioResult:
         ss_note = (f"not settled: the rod moves {pp * 1e6:.3g} µm peak-to-peak over {win} (worst error there "
                    f"{ess * 1e6:.4g} µm, {float(r['x'][-1] - target) * 1e6:.4g} µm at {t_end:g} s)")
     else:
-        ss_note = (f"worst error over {win}; {float(r['x'][-1] - target) * 1e6:.4g} µm at {t_end:g} s. "
+        ss_note = (f"worst error over {win} ({float(r['x'][-1] - target) * 1e6:.4g} µm at {t_end:g} s); "
                    + spring_hold_note(pc, target, _springs_in_use(), float(piston_area(pc)))
-                   + f"; the PI's integral time constant K_p/K_i = {pc['K_p']:.4g}/{pc['K_i']:.4g} s⁻¹ ≈ "
-                   f"{pc['K_p'] / pc['K_i']:.3g} s removes the proportional error it leaves"
+                   + f"; the PI's integral time constant K_p/K_i ≈ {pc['K_p'] / pc['K_i']:.3g} s (K_i = "
+                   f"{pc['K_i']:.4g} s⁻¹) removes the proportional error this hold leaves"
                    + (" far slower than the run" if pc["K_p"] / pc["K_i"] > t_end else ""))
     os_pct = sm["overshoot_pct"]
     os_ok = bool(0 < os_pct < 10)

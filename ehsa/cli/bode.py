@@ -36,10 +36,15 @@ positive_int = int_range(2, 2000)
 workers_int = int_range(1, 64)
 
 
-def add_frequency_args(p, points_default=40):
+THESIS_POINTS = 40       # npunti of the thesis's frequency-response script (appendix, rf_ana)
+
+
+def add_frequency_args(p, points_default=THESIS_POINTS):
     g = p.add_argument_group("frequency grid (nonlinear sine tests)")
     g.add_argument("--points", type=positive_int, default=points_default, metavar="N",
-                   help=f"number of log-spaced test frequencies (default {points_default}, as the thesis)")
+                   help=f"number of log-spaced test frequencies (default {points_default}"
+                        + (", as the thesis's npunti" if points_default == THESIS_POINTS else
+                           f"; the thesis's npunti is {THESIS_POINTS}") + ")")
     g.add_argument("--f-min", type=finite, default=1.0, metavar="HZ", help="lowest frequency [Hz] (default 1)")
     g.add_argument("--f-max", type=finite, default=1000.0, metavar="HZ", help="highest frequency [Hz] (default 1000)")
     g.add_argument("--workers", type=workers_int, default=2, metavar="N", help="parallel processes (default 2)")
@@ -164,7 +169,28 @@ def _loop_figures(mT, mL, loop):
         d[k] = dT[k]
     d["poles"] = (mT if loop == "closed" else mL).poles
     d["closed_loop_stable"] = mT.stable_poles
+    rhp = [q for q in mT.poles if q["re"] > 0]
+    d["closed_loop_unstable_poles"] = len(rhp)
+    if not mT.stable_poles:
+        # an unstable loop has no steady sine response: its "bandwidth" and "peak" would be read as if valid
+        d.update({"bandwidth_hz": None, "bandwidth_first_hz": None, "bandwidth_crossings_hz": [],
+                  "resonance_peak_db": None, "resonance_hz": None, "peaks": []})
     return d
+
+
+#: the rest-regime bandwidth is flagged when it lies this far below the main gain crossover
+REST_PLATEAU_RATIO = 0.1
+
+
+def rest_plateau_note(r):
+    """One line when a rest-regime bandwidth is set by the seal's pre-sliding stiffness and the PI integrator
+    (far below the gain crossover) rather than by the moving rod; ``None`` otherwise."""
+    bw, fc = r.get("bandwidth_hz"), r.get("main_gain_crossover_hz") or r.get("gain_crossover_hz")
+    if (r.get("regime") or "rest") != "rest" or bw is None or fc is None or not bw < REST_PLATEAU_RATIO * fc:
+        return None
+    return (f"note: this rest-regime bandwidth ({bw:.3g} Hz) lies far below the gain crossover ({fc:.3g} Hz): it "
+            "is set by the seal's pre-sliding stiffness and the PI integrator (a slow creep at rest), not by the "
+            "moving rod; `ehsa bode --regime sliding` gives the moving-rod bandwidth")
 
 
 def describing_analysis(loop, cond, params, amplitude, f_min, f_max):
@@ -407,7 +433,8 @@ def run(args) -> int:
     _write_csv(csv, curves)
     result["files"] = [str(png), str(csv)]
     if args.json:
-        print(json.dumps(_json_clean(result)))
+        from .jsonout import dumps
+        print(dumps(_json_clean(result)))
         return 0
     _print_summary(result, loop, args)
     print(f"wrote {', '.join(result['files'])}", file=sys.stderr)
@@ -481,7 +508,11 @@ def _print_summary(r, loop, args):
             print("all gain crossovers    " + ", ".join(
                 f"{f:.3f} Hz ({pm:.1f}°)" for f, pm in zip(r["gain_crossovers_hz"], r["phase_margins_deg"])))
     cl_note = "  (closed loop)" if loop == "open" else ""
-    if (r.get("describing") or {}).get("bandwidth_upper_bound"):
+    if r.get("closed_loop_stable") is False:
+        n = r.get("closed_loop_unstable_poles")
+        print(f"closed loop UNSTABLE   {n if n is not None else 'some'} pole{'' if n == 1 else 's'} in the right "
+              "half-plane: no bandwidth or resonance peak (an unstable loop has no steady sine response)")
+    elif (r.get("describing") or {}).get("bandwidth_upper_bound"):
         print(f"bandwidth (−3 dB)      below {r['bandwidth_hz']:g} Hz: the closed loop is under −3 dB down to "
               f"that frequency{cl_note}")
     else:
@@ -493,6 +524,8 @@ def _print_summary(r, loop, args):
     if r.get("resonance_peak_db") is not None:
         print(f"resonance peak         {_fmt(r.get('resonance_peak_db'), '.2f', 'dB')}"
               f"  at {_fmt(r.get('resonance_hz'), '.3f', 'Hz')}{cl_note}")
+    if loop != "jet-pipe" and rest_plateau_note(r):
+        print(rest_plateau_note(r))
     if "requirement_400hz" in r:
         q = r["requirement_400hz"]
         print(f"§3.2.1 requirement     ratio ≥ {q['min_ratio_db']:.2f} dB, lag ≤ {q['max_phase_lag_deg']:.1f}° "

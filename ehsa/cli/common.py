@@ -14,7 +14,10 @@ _UNITS = {
     "pressure": ({"pa": 1.0, "kpa": 1e3, "mpa": 1e6, "bar": 1e5}, "mpa"),
     "length": ({"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}, "mm"),
     "force": ({"n": 1.0, "kn": 1e3}, "n"),
+    "velocity": ({"m/s": 1.0, "mm/s": 1e-3, "um/s": 1e-6, "µm/s": 1e-6}, "mm/s"),
 }
+_EXAMPLES = {"pressure": "17, 17MPa, 170bar", "length": "1.5, 1.5mm, 1500um", "force": "200, 0.2kN",
+             "velocity": "50, 50mm/s, 0.05m/s"}
 
 
 def quantity(kind):
@@ -22,10 +25,9 @@ def quantity(kind):
     table, default = _UNITS[kind]
 
     def conv(text):
-        m = re.fullmatch(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-zµ]*)\s*", str(text))
+        m = re.fullmatch(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-zµ/]*)\s*", str(text))
         if not m:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind} (e.g. 17, 17MPa, 170bar)"
-                                             if kind == "pressure" else f"{text!r} is not a {kind} (e.g. 1.5, 1.5mm; 200, 0.2kN)")
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind} (e.g. {_EXAMPLES[kind]})")
         unit = (m.group(2) or default).lower()
         if unit not in table:
             raise argparse.ArgumentTypeError(f"unit {m.group(2)!r} unknown for {kind}; valid: {', '.join(table)}")

@@ -1,5 +1,9 @@
 """``ehsa report margins``: stability margins, bandwidth and resonance peak over the envelope.
 
+Exit 0 when the targets of §3.2 (PM > 60°, GM > 8 dB at the worst case) pass, 1 when one fails or an
+evaluation failed (the targets not checked everywhere), as ``ehsa validate`` does for its checks; 2 for
+bad input.  The report is written either way.
+
 A thin layer over :mod:`analysis.margin_envelope`: every corner of the envelope (fluid, temperature,
 supply and return pressure) in every regime (rest, sliding, describing at a set of amplitudes), the worst
 case of each figure and where it occurs, and the targets of thesis §3.2 (PM > 60°, GM > 8 dB) checked at
@@ -220,10 +224,14 @@ def run(args) -> int:
     out = Path(args.out)
     files = me.write_report(rep, out, extra_markdown=extra_md)
     rep["files"] = [str(f) for f in files]
-    if args.json:
-        print(json.dumps(_json_clean(me.json_safe(rep))))
-        return 0
     t = rep["targets"]
+    failed = [k for k in ("phase_margin_deg", "gain_margin_db") if t[k]["pass"] is False]
+    if rep["n_failed"]:
+        failed.append(f"{rep['n_failed']} evaluation{'s' if rep['n_failed'] != 1 else ''} failed: targets not checked")
+    if args.json:
+        from .jsonout import dumps
+        print(dumps(_json_clean(me.json_safe(rep))))
+        return 1 if failed else 0
     print(f"{rep['n_corners']} corner{'s' if rep['n_corners'] != 1 else ''} × regimes {', '.join(rep['regimes'])}: {rep['n_evaluations']} evaluations "
           f"({rep['n_failed']} failed) in {rep['elapsed_s']:.0f} s")
     for key, unit, short in (("phase_margin_deg", "°", "PM"), ("gain_margin_db", "dB", "GM")):
@@ -234,8 +242,13 @@ def run(args) -> int:
     for key in ("bandwidth_hz", "resonance_peak_db"):
         d = rep["worst"][key]
         small = d["value"] is not None and abs(d["value"]) < 1       # e.g. a cold describing bandwidth
+        w = d["where"] or {}
         print(f"  worst {d['label']} {_fmt(d['value'], '.3g' if small else '.2f')} {d['unit']} at "
-              f"{(d['where'] or {}).get('label', '—')}")
+              f"{w.get('label', '—')}")
+        if key == "bandwidth_hz":
+            note = _plateau_note(rep, w)
+            if note:
+                print(f"    {note}")
     for r in rep["nominal"]:
         if "error" not in r:
             print(f"  nominal {me._regime_label(r):<17} PM {_fmt(r['phase_margin_deg'])}°  GM {_fmt(r['gain_margin_db'])} dB"
@@ -253,4 +266,26 @@ def run(args) -> int:
     for k, tr in rep["trends"].items():
         print(f"  {k:<30} {tr['status']}" + (f" ({tr['reason']})" if tr.get("reason") else ""))
     print(f"wrote {', '.join(rep['files'])}", file=sys.stderr)
-    return 0
+    if failed:
+        print(f"target{'s' if len(failed) > 1 else ''} missed: "
+              + ", ".join({"phase_margin_deg": "PM", "gain_margin_db": "GM"}.get(k, k) for k in failed)
+              + " (exit 1)", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _plateau_note(rep, where):
+    """A line when the worst bandwidth is a rest-regime figure far below its row's gain crossover (set by the
+    seal's pre-sliding stiffness and the PI integrator, not by the moving rod); ``None`` otherwise."""
+    from .bode import REST_PLATEAU_RATIO
+    if not where or where.get("regime") != "rest":
+        return None
+    keys = ("fluid", "temperature_c", "supply_mpa", "return_mpa", "regime")
+    row = next((r for r in rep["rows"] if "error" not in r and all(r.get(k) == where.get(k) for k in keys)), None)
+    if row is None:
+        return None
+    bw, fc = row.get("bandwidth_hz"), row.get("gain_crossover_hz")
+    if bw is None or fc is None or not bw < REST_PLATEAU_RATIO * fc:
+        return None
+    return (f"(rest regime: {bw:.3g} Hz lies far below its gain crossover, {fc:.3g} Hz: set by the seal's pre-sliding "
+            "stiffness and the PI integrator, not by the moving rod; the sliding rows give the moving-rod bandwidth, "
+            "as `ehsa bode --regime sliding`)")

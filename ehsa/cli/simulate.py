@@ -18,7 +18,8 @@ import threading
 from pathlib import Path
 
 
-EXAMPLES = ['ehsa simulate --input step --amplitude 1.5 --t-end 1', 'ehsa simulate --input sine --amplitude 0.5 --frequency 50 --temperature -20 --json',
+EXAMPLES = ['ehsa simulate --input step --amplitude 1.5 --t-end 1', 'ehsa simulate --input ramp --amplitude 2 --rate 50',
+            'ehsa simulate --input sine --amplitude 0.5 --frequency 50 --temperature -20 --json',
             'ehsa simulate --input step --amplitude 0 --load-force 500 --load-start 0.1 --t-end 0.5']   # shown by --help
 
 
@@ -29,8 +30,8 @@ def add_parser(sub):
     p.add_argument("--amplitude", type=quantity("length"), default=1.5e-3, metavar="A",
                    help="set-point amplitude; bare number in mm, or with unit m/mm/um (default 1.5)")
     p.add_argument("--frequency", type=finite, default=50.0, metavar="F", help="sine frequency [Hz] (default 50)")
-    p.add_argument("--rate", type=finite, default=0.05, metavar="R",
-                   help="ramp / trapezoid rate [m/s] (default 0.05)")
+    p.add_argument("--rate", type=quantity("velocity"), default=0.05, metavar="R",
+                   help="ramp / trapezoid rate; bare number in mm/s, or with unit m/s, mm/s, um/s (default 50)")
     p.add_argument("--t-end", type=finite, default=1.0, metavar="T", help="simulated time [s] (default 1)")
     p.add_argument("--scas", choices=["on", "off"], default="on",
                    help="solenoid valves: on, or off (shut at t = 0; the springs recentre the rod)")
@@ -59,23 +60,97 @@ def make_signal(args):
     return Sine(a, args.frequency)
 
 
-def summary(res, signal) -> dict:
+#: units of the CSV columns (SI), as suffixes of the header names like flow_pressure.csv's ``p_load_pa``
+_CSV_UNITS = {"t": "s", "x": "m", "x_set": "m", "x_jp": "m", "x_load": "m", "z_fr": "m", "v": "m_s", "v_jp": "m_s",
+              "v_set": "v", "v_fb": "v", "v_err": "v", "v_com": "v", "x_volt": "v", "i_sv": "a", "torque": "nm",
+              "s_va": "frac", "V1": "m3", "V2": "m3", "a_dx": "m2", "a_sx": "m2", "beta1": "pa", "beta2": "pa"}
+
+
+def csv_column_name(signal: str) -> str:
+    """The timeseries.csv header of a signal: its name with its SI unit as a suffix, as flow_pressure.csv's
+    ``p_load_pa`` (``t_s``, ``x_m``, ``v_m_s``, ``p1_pa``, ``q_supply_m3s``, ``v_com_v``, ``i_sv_a``, ``torque_nm``,
+    ``f_spring_n``; ``s_va_frac`` is the solenoid valves' opening, 0…1).  Names and units as docs/glossary.md."""
+    for name in (signal, signal.rstrip("0123456789")):          # x_jp1, i_sv2, p_jp1: per jet pipe
+        if name in _CSV_UNITS:
+            return f"{signal}_{_CSV_UNITS[name]}"
+    if signal.startswith("p"):
+        return f"{signal}_pa"
+    if signal.startswith("q"):
+        return f"{signal}_m3s"
+    if signal.startswith("f_"):
+        return f"{signal}_n"
+    return signal
+
+
+def _fundamental_over_periods(t, y, freq, t_from):
+    """(amplitude, phase) of y's fundamental at ``freq`` over the whole periods after ``t_from``, or None."""
+    import math
+    import numpy as np
+    from analysis.metrics import fundamental
+    n_per = int((t[-1] - t_from) * freq)
+    if n_per < 1:
+        return None
+    m = t >= t[-1] - n_per / freq - 1e-12
+    a, ph, _ = fundamental(t[m], y[m], freq)
+    return a, ph if math.isfinite(ph) else None
+
+
+def summary(res, signal, scas_on=True) -> dict:
+    """The figures of a run that mean something for its input (SI; ``None`` for one that is not defined).
+
+    Steps and ramps with SCAS on: overshoot, rise time, settling time (2 % band; ``None``: not settled in
+    the run) and the steady-state error.  A sine: the amplitude ratio and phase lag of the fundamental over
+    the whole periods of the run's second half (a steady-state error means nothing for a moving set
+    point).  SCAS off (the solenoids shut, the springs recentre the rod, the set point is not tracked): the
+    peak position and the recentring time (the rod within 2 % of its peak excursion of where it stops).
+    """
+    import math
     import numpy as np
     from analysis.metrics import step_metrics
     target = float(res["x_set"][-1])
-    out = {"input": signal.kind, "final_position_m": float(res["x"][-1]),
+    x = np.asarray(res["x"], float)
+    out = {"input": signal.kind, "scas": "on" if scas_on else "off", "final_position_m": float(x[-1]),
            "peak_current_a": float(np.max(np.abs(res["i_sv"]))),
            "peak_inlet_flow_m3s": float(np.max(res["q_supply"])),
            "peak_inlet_flow_lpm": float(np.max(res["q_supply"]) * 6e4)}
+    if not scas_on:
+        k_peak = int(np.argmax(np.abs(x)))
+        band = 0.02 * abs(x[k_peak])
+        outside = np.nonzero(np.abs(x - x[-1]) > band)[0]
+        t_rec = (None if len(outside) and outside[-1] == len(x) - 1 else
+                 float(res.t[outside[-1] + 1]) if len(outside) else float(res.t[0]))
+        out.update({"peak_position_m": float(x[k_peak]), "recentring_time_s": t_rec})
+        return out
+    if signal.kind == "sine":
+        f = float(signal.frequency)
+        t = np.asarray(res.t, float)
+        fx = _fundamental_over_periods(t, x, f, 0.5 * t[-1]) if f > 0 else None
+        fs = _fundamental_over_periods(t, np.asarray(res["x_set"], float), f, 0.5 * t[-1]) if f > 0 else None
+        if fx is not None and fs is not None and fs[0] > 0:
+            lag = math.degrees((fs[1] - fx[1]) % (2 * math.pi))
+            out.update({"amplitude_ratio": fx[0] / fs[0], "phase_lag_deg": lag})
+        else:
+            out.update({"amplitude_ratio": None, "phase_lag_deg": None})
+        return out
     if signal.kind in ("step", "ramp", "trapezoid") and abs(target - signal.initial_value()) > 0 or signal.kind == "step":
         ref = target if signal.kind != "trapezoid" else float(getattr(signal, "amplitude"))
         if abs(ref) > 0:
-            m = step_metrics(res.t, res["x"], ref)
+            m = step_metrics(res.t, x, ref)
             out.update({"overshoot_pct": m["overshoot_pct"], "rise_time_s": m["rise_time"],
-                        "settling_time_s": m["settling_time"], "steady_state_error_m": float(res["x"][-1] - target)})
+                        "settling_time_s": m["settling_time"], "steady_state_error_m": float(x[-1] - target)})
     if "steady_state_error_m" not in out:
-        out["steady_state_error_m"] = float(res["x"][-1] - target)
-    return out
+        out["steady_state_error_m"] = float(x[-1] - target)
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+
+
+#: the console lines of the summary: key, label, scale, unit, text when the figure is not defined
+_LINES = (("peak_position_m", "peak position", 1e3, "mm", "—"),
+          ("recentring_time_s", "recentring time", 1e3, "ms", "— (still moving at the end of the run)"),
+          ("overshoot_pct", "overshoot", 1, "%", "—"), ("rise_time_s", "rise time", 1e3, "ms", "—"),
+          ("settling_time_s", "settling time (2 %)", 1e3, "ms", "— (not settled in the run)"),
+          ("steady_state_error_m", "steady-state error", 1e6, "µm", "—"),
+          ("amplitude_ratio", "amplitude ratio", 1, "", "— (less than one period in the second half)"),
+          ("phase_lag_deg", "phase lag", 1, "°", "—"))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -215,6 +290,8 @@ def run(args) -> int:
     from .common import conditions_from, params_from
     cond = conditions_from(args)
     params = params_from(args)
+    if not 0.0 < args.t_end <= 1e4:         # before the options whose range it sets (--load-start)
+        raise ValueError(f"t_end = {args.t_end:g} s is outside the valid range (0, 1e4] s")
     signal = make_signal(args)
     if not 0.0 <= args.load_start <= args.t_end:
         raise ValueError(f"load-start = {args.load_start:g} s is outside the valid range [0, t_end = {args.t_end:g}] s")
@@ -231,9 +308,10 @@ def run(args) -> int:
         names = res.names
         if hasattr(res.signals, "evaluate"):
             res.signals.evaluate(names)             # every output signal in one pass (the CSV needs them all)
-        plotter.request(dashboard_traces(res), f"{signal.kind}, {cond.fluid}, {args.temperature:g} °C, "
+        plotter.request(dashboard_traces(res), f"{signal.kind}{', SCAS off' if args.scas == 'off' else ''}, "
+                                               f"{cond.fluid}, {args.temperature:g} °C, "
                                                f"Ps {cond.supply_pressure / 1e6:g} MPa")
-        csv = csv_g9(["t"] + names, [res.t] + [res[n] for n in names])    # while the dashboard is drawn
+        csv = csv_g9([csv_column_name(n) for n in ["t"] + names], [res.t] + [res[n] for n in names])   # while drawn
         try:
             png = plotter.png()
         except DashboardError as exc:
@@ -242,19 +320,21 @@ def run(args) -> int:
     finally:
         plotter.close()
     atomic_write_files({files[0]: csv, files[1]: png})
-    s = summary(res, signal)
+    s = summary(res, signal, scas_on=(args.scas == "on"))
     s["load_force_n"] = float(args.load_force)
     s["load_start_s"] = float(args.load_start)
     s["files"] = [str(f) for f in files]
     if args.json:
-        print(json.dumps(s))
+        from .jsonout import dumps
+        print(dumps(s))
     else:
+        if args.scas == "off":
+            print("SCAS off: the solenoids shut at t = 0 and the springs recentre the rod (the set point is not tracked)")
         print(f"final position      {s['final_position_m'] * 1e3:.4f} mm")
-        for key, label, scale, unit in (("overshoot_pct", "overshoot", 1, "%"), ("rise_time_s", "rise time", 1e3, "ms"),
-                                        ("settling_time_s", "settling time (2 %)", 1e3, "ms"),
-                                        ("steady_state_error_m", "steady-state error", 1e6, "µm")):
+        for key, label, scale, unit, undefined in _LINES:
             if key in s:
-                print(f"{label:<20}{s[key] * scale:.4g} {unit}")
+                text = undefined if s[key] is None else f"{s[key] * scale:.4g} {unit}".rstrip()
+                print(f"{label:<20}{text}")
         print(f"peak coil current   {s['peak_current_a'] * 1e3:.3f} mA")
         print(f"peak inlet flow     {s['peak_inlet_flow_lpm']:.3f} l/min")
         print(f"wrote {', '.join(s['files'])}", file=sys.stderr)

@@ -99,7 +99,8 @@ def test_cli_json_and_bad_input(tmp_path):
     r = _cli("report", "margins", "--fluids", "83282", "--temperatures", "20", "--pressures", "17",
              "--return-pressures", "0.3", "--regimes", "rest,sliding", "--workers", "1",
              "--out", str(tmp_path / "r"), "--json")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr          # the nominal sliding PM (48.9°) misses the 60° target: exit 1
+    assert len(r.stderr.strip().splitlines()) <= 2 and "Traceback" not in r.stderr
     d = json.loads(r.stdout)
     assert d["n_corners"] == 1 and d["n_evaluations"] == 2
     assert d["targets"]["phase_margin_deg"]["where"]["regime"] == "sliding"

@@ -92,7 +92,7 @@ def test_integral_action_gives_zero_steady_state_error():
 
 
 def test_end_stop_holds_rod_under_command_beyond_stroke():
-    r = simulate(Step(6e-3), t_end=0.15, dt_out=5e-5)
+    r = simulate(Step(6e-3), t_end=0.15, dt_out=5e-5, allow_beyond_stops=True)
     lem = P["k_LeM"] * P["L_la"]
     f_stall = (P["p_s"] - P["p_r"]) * float(piston_area(P))
     assert np.max(r["x"]) > lem                            # it reaches the stop
