@@ -319,7 +319,8 @@ def run_case(case: Case) -> dict:
     rec = {**asdict(case), "label": case.label, "input": case.input_label}
     try:
         res = simulate(case.setpoint(), t_end=case.t_end, conditions=case.conditions(), scas=case.scas(),
-                       dt_out=DT_OUT, rtol=RTOL, atol=ATOL, scenario=f"envelope: {case.label}")
+                       dt_out=DT_OUT, rtol=RTOL, atol=ATOL, scenario=f"envelope: {case.label}",
+                       allow_beyond_stops=True)          # the ±1.2·L_la steps drive the rod onto its end stops
         chk = check_result(res, case)
         rec.update(worst=chk["worst"], failures=chk["failures"], passed=not chk["failures"], error=None)
     except Exception as exc:  # recorded; the sweep goes on

@@ -31,7 +31,7 @@ import time
 __all__ = ["Executor", "InProcess", "LocalProcesses", "DaskExecutor", "make_executor", "DASK_MISSING"]
 
 DASK_MISSING = ("dask.distributed is not installed: --workers and --scheduler need it "
-                "(pip install -e '.[cluster]')")
+                "(pip install 'ehsa[cluster]'; from a checkout: pip install -e '.[cluster]')")
 
 
 class Executor:

@@ -63,11 +63,13 @@ class _Signal:
     def breakpoints(self, t_end):
         return sorted({s.t_start for s in self.segments(t_end)} | {t_end})
 
-    def peak(self) -> tuple[str, float]:
-        """(name, value [m]) of the set point's largest excursion |x_set|, named as the signal's own field
-        (``amplitude``; ``offset + amplitude`` of a sine; ``value`` of a table): what
-        :func:`analysis.simulation.simulate` holds within the end stops."""
-        return "amplitude", abs(float(getattr(self, "amplitude", 0.0)))
+    def peak(self, t_end: float) -> tuple[str, float]:
+        """(name, value [m]) of the set point's largest excursion |x_set| over [0, ``t_end``], named as the
+        signal's own field (``amplitude`` of a step, ramp or trapezoid; ``offset + amplitude`` of a sine;
+        ``value`` of a table or any other signal, sampled): what :func:`analysis.simulation.simulate` holds
+        within the end stops."""
+        t = np.union1d(np.linspace(0.0, t_end, 4001), [b for b in self.breakpoints(t_end) if b <= t_end])
+        return "value", float(np.max(np.abs(self(t))))
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,9 @@ class Step(_Signal):
     amplitude: float
     t0: float = 0.0
     kind = "step"
+
+    def peak(self, t_end=None):
+        return "amplitude", abs(self.amplitude)
 
     def __post_init__(self):
         _finite("amplitude", self.amplitude, -0.1, 0.1, "m")
@@ -94,6 +99,9 @@ class Ramp(_Signal):
     rate: float
     t0: float = 0.0
     kind = "ramp"
+
+    def peak(self, t_end=None):
+        return "amplitude", abs(self.amplitude)
 
     def __post_init__(self):
         _finite("amplitude", self.amplitude, -0.1, 0.1, "m")
@@ -117,6 +125,9 @@ class Trapezoid(_Signal):
     t_hold: float
     t0: float = 0.0
     kind = "trapezoid"
+
+    def peak(self, t_end=None):
+        return "amplitude", abs(self.amplitude)
 
     def __post_init__(self):
         _finite("amplitude", self.amplitude, -0.1, 0.1, "m")
@@ -154,7 +165,7 @@ class Sine(_Signal):
     def initial_value(self):
         return self.offset
 
-    def peak(self):
+    def peak(self, t_end=None):
         if self.offset == 0:
             return "amplitude", abs(self.amplitude)
         return "offset + amplitude", abs(self.offset) + abs(self.amplitude)
@@ -187,7 +198,7 @@ class Table(_Signal):
     def initial_value(self):
         return self.values[0]
 
-    def peak(self):
+    def peak(self, t_end=None):
         return "value", float(np.max(np.abs(self.values)))
 
     def segments(self, t_end):

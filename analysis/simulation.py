@@ -1000,9 +1000,9 @@ def _external_force(f_ext, tt: np.ndarray) -> np.ndarray:
     return vals
 
 
-def _check_setpoint_within_stops(sig, params):
+def _check_setpoint_within_stops(sig, params, t_end):
     """ValueError unless the set point's largest excursion lies within the end stops ±k_LeM·L_la (§2.4)."""
-    name, peak = sig.peak()
+    name, peak = sig.peak(t_end)
     lim = float(params["k_LeM"]) * float(params["L_la"])
     if peak > lim * (1 + 1e-12):
         raise ValueError(f"set-point {name} = {peak:g} m ({peak * 1e3:g} mm) is outside the valid range "
@@ -1099,7 +1099,7 @@ def simulate(setpoint=None, t_end: float = 1.0, conditions: Conditions | None = 
     if drive == "closed":
         sig = as_signal(Step(0.0) if setpoint is None else setpoint)
         if not allow_beyond_stops:
-            _check_setpoint_within_stops(sig, params)
+            _check_setpoint_within_stops(sig, params, t_end)
         for seg in sig.segments(t_end):
             # the segment applies on grid intervals whose start lies in [t_start, t_stop)
             m = (tt >= seg.t_start - 0.5 * dt) & (tt < seg.t_stop - 0.5 * dt)

@@ -18,7 +18,6 @@ frequency, ``analysis.describing``).  The JSON adds ``regime`` and ``amplitude``
 """
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path

@@ -43,6 +43,10 @@ def _params(args):
     params = ParameterSet.from_file(args.params) if args.params else ParameterSet()
     over = {}
     if args.temperature is not None:
+        from ehsa_sym import fluid as fluid_mod
+        # the fluid's range in °C, as `simulate` says it (before the registry's bounds of T in kelvin)
+        fluid_mod.check_temperature(fluid_mod.get_fluid(args.fluid or fluid_mod.DEFAULT_FLUID),
+                                    args.temperature + 273.15)
         over["T"] = args.temperature + 273.15
     if args.supply_pressure is not None:
         over["p_s"] = args.supply_pressure
@@ -67,8 +71,21 @@ def run(args) -> int:
         outputs = [o.strip() for o in args.outputs.split(",") if o.strip()]
     if args.what == "fmu":
         path = export_fmu(args.out, params=params, fluid=args.fluid, kind=args.kind, outputs=outputs)
-        print(f"wrote {path} (FMI 2.0, {'Model Exchange + Co-Simulation' if args.kind == 'both' else args.kind.upper()})")
+        print(f"wrote {_shown(path, args.out)} "
+              f"(FMI 2.0, {'Model Exchange + Co-Simulation' if args.kind == 'both' else args.kind.upper()})")
     else:
         path = export_c(args.out, params=params, fluid=args.fluid, outputs=outputs)
-        print(f"wrote {path}/ (build: cc -O2 -std=c99 -o ehsa_step main.c ehsa_core.c ehsa_model.c -lm)")
+        print(f"wrote {_shown(path, args.out)}/ (build: cc -O2 -std=c99 -o ehsa_step main.c ehsa_core.c ehsa_model.c -lm)")
     return 0
+
+
+def _shown(path, given):
+    """The written path as the user gave it: relative to the working directory when ``--out`` was relative."""
+    import os
+    from pathlib import Path
+    if Path(given).is_absolute():
+        return str(path)
+    try:
+        return os.path.relpath(path)
+    except ValueError:          # another drive (Windows)
+        return str(path)

@@ -1,8 +1,6 @@
 """``ehsa params``: the parameter set with units, sources and bounds."""
 from __future__ import annotations
 
-import json
-
 from ehsa_sym.parameters import parameter_table
 
 
@@ -21,7 +19,8 @@ def format_table(rows) -> str:
     for r in rows:
         mark = " *" if r["printed"] is not None else ""
         lines.append(f"{r['name']:<14} {r['value']:>12.6g} {r['unit']:<15} {r['source']}{mark}")
-    lines.append("* differs from the printed thesis value (see docs/parameters.md)")
+    lines.append("* differs from the printed thesis value: `ehsa params --format markdown` gives the printed value, "
+                 "the bounds and the reason (docs/parameters.md in the source repository)")
     return "\n".join(lines)
 
 
@@ -50,7 +49,8 @@ def run(args) -> int:
     if args.format == "markdown":
         print(format_markdown(rows), end="")
     elif args.format == "json":
-        print(json.dumps(rows, indent=1))
+        from .jsonout import dumps
+        print(dumps(rows, indent=1))
     else:
         print(format_table(rows))
     return 0

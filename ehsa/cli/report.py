@@ -18,7 +18,6 @@ least 1 % in the stated direction.  Anything else is reported "not confirmed", w
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import sys

@@ -297,7 +297,7 @@ def run(args) -> int:
         raise ValueError(f"load-start = {args.load_start:g} s is outside the valid range [0, t_end = {args.t_end:g}] s")
     f_load, t_load = args.load_force, args.load_start
     if abs(f_load) > F_EXT_MAX:
-        raise ValueError(f"load-force = {f_load:g} N is outside the valid range [−{F_EXT_MAX:g}, {F_EXT_MAX:g}] N")
+        raise ValueError(f"load-force = {f_load:g} N is outside the valid range [-{F_EXT_MAX:g}, {F_EXT_MAX:g}] N")
     f_ext = f_load if t_load == 0.0 else (lambda t: np.where(np.asarray(t) >= t_load, f_load, 0.0))
     out = Path(args.out)
     files = [out / "timeseries.csv", out / "dashboard.png"]

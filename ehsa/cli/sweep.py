@@ -25,7 +25,6 @@ starts every point from the equilibrium (same criterion).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import sys
@@ -38,8 +37,12 @@ from .progress import show_progress
 
 def float_list(kind):
     def conv(text):
+        items = [s.strip() for s in str(text).split(",")]
+        if len(items) > 1 and "" in items:       # "2,,5" or "2,": an empty item is a typo, not a value to drop
+            raise argparse.ArgumentTypeError(f"{text!r} has an empty item: give a comma-separated list of numbers "
+                                             f"({kind}), e.g. 2,5")
         try:
-            vals = [float(s) for s in str(text).split(",") if s.strip() != ""]
+            vals = [float(s) for s in items if s != ""]
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers ({kind})")
         if not vals or not all(math.isfinite(v) for v in vals):
@@ -237,11 +240,13 @@ def run(args) -> int:
     data = {"base": {"amplitude_v": base[0], "temperature_c": base[1], "supply_pressure_mpa": base[2]},
             "frequencies_hz": list(map(float, frequencies_from(args))), "summary": summary,
             "results": results}
-    atomic_write_json(out / "sweep.json", _json_clean(data))
+    from .jsonout import strict
+    atomic_write_json(out / "sweep.json", strict(_json_clean(data)))
     files = plots + [str(out / "sweep.json")]
     n_failed = sum(s["n_failed"] for s in summary)
     if args.json:
-        print(json.dumps(_json_clean({"summary": summary, "files": files, "n_failed_points": n_failed})))
+        from .jsonout import dumps
+        print(dumps(_json_clean({"summary": summary, "files": files, "n_failed_points": n_failed})))
         return 0
     print(f"{'case':<44}{'bandwidth':>11}{'PM':>9}{'@':>9}{'GM':>9}{'@':>9}{'sat.≥':>9}{'failed':>8}")
 

@@ -1,7 +1,6 @@
 """``ehsa tune-pi``: Ziegler–Nichols on the model (thesis §2.6) against an optimised PI (Ipopt)."""
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -58,12 +57,13 @@ def run(args) -> int:
                   envelope=req.envelope() if args.envelope else None,
                   regimes=req.regimes() if args.envelope else None,
                   bandwidth_regimes=req.regimes_bandwidth if args.envelope else None)
-    d = res.to_dict()
+    from .jsonout import dumps, strict
+    d = strict(res.to_dict())
     path = out / "pi_tuning.json"
     d["files"] = list(d["files"]) + [str(path)]
     atomic_write_json(path, d)
     if args.json:
-        print(json.dumps(d))
+        print(dumps(d))
         return 0
     zn = res.zn
     print(f"Ziegler–Nichols, linearised loop (K_i = 0): K_p0 = {zn.kp0:.5g}, T_0 = {zn.t0_s * 1e3:.4g} ms "
@@ -90,12 +90,13 @@ def run(args) -> int:
                 print(f"  1.5 mm step at {st['corner']}: overshoot {_fmt(st.get('overshoot_pct'), '.1f')} %, settling "
                       f"{_fmt(None if ts is None else ts * 1e3, '.1f')} ms, residual oscillation "
                       f"{_fmt(None if 'residual_oscillation_m' not in st else st['residual_oscillation_m'] * 1e6, '.2f')} µm")
-    print(f"{'candidate':<52}{'K_p':>9}{'K_i':>10}{'PM°':>7}{'GM dB':>7}{'BW Hz':>8}{'max Re':>9}"
+    width = max([len("candidate")] + [len(c["name"]) for c in d["candidates"]]) + 1    # whole names, not cut
+    print(f"{'candidate':<{width}}{'K_p':>9}{'K_i':>10}{'PM°':>7}{'GM dB':>7}{'BW Hz':>8}{'max Re':>9}"
           f"{'OS %':>7}{'t_s ms':>8}{'LC µm':>7}")
     for c in d["candidates"]:
         s = c.get("step", {})
         ts = s.get("settling_time_s")
-        print(f"{c['name'][:51]:<52}{c['K_p']:>9.4g}{c['K_i']:>10.4g}{_fmt(c['phase_margin_deg'], '7.1f')}"
+        print(f"{c['name']:<{width}}{c['K_p']:>9.4g}{c['K_i']:>10.4g}{_fmt(c['phase_margin_deg'], '7.1f')}"
               f"{_fmt(c['gain_margin_db'], '7.1f')}{_fmt(c['bandwidth_hz'], '8.1f')}{c['max_pole_real']:>9.3g}"
               f"{_fmt(s.get('overshoot_pct'), '7.1f')}{_fmt(None if ts is None else ts * 1e3, '8.1f')}"
               f"{_fmt(None if 'residual_oscillation_m' not in s else s['residual_oscillation_m'] * 1e6, '7.1f')}")

@@ -5,7 +5,6 @@ another published figure has status ``contradiction`` and counts only with ``--s
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -73,7 +72,8 @@ def run(args) -> int:
     checks = rows(results)
     if args.json:
         keys = ("id", "description", "thesis", "model", "unit", "tolerance", "status", "passed", "contradiction")
-        print(json.dumps([{k: c.to_dict()[k] for k in keys} for c in checks], indent=1))
+        from .jsonout import dumps
+        print(dumps([{k: c.to_dict()[k] for k in keys} for c in checks], indent=1))
     else:
         for c in checks:
             print(f"{c.status.upper() if c.status != 'contradiction' else 'CONTRA':<7}{c.id:<22} thesis "

@@ -62,7 +62,8 @@ def test_quick_envelope_cli_passes_and_reports(tmp_path):
 def test_checks_catch_violations():
     """The invariants are not vacuous: a tampered result fails each check."""
     case = Case("MIL-PRF-83282", 20.0, 17.0, 0.3, kind="step", fraction=1.2)
-    res = simulate(case.setpoint(), t_end=0.03, conditions=case.conditions(), dt_out=env.DT_OUT)
+    res = simulate(case.setpoint(), t_end=0.03, conditions=case.conditions(), dt_out=env.DT_OUT,
+                   allow_beyond_stops=True)          # 1.2·L_la: onto the end stop
     assert check_result(res, case)["failures"] == []
     lem = 1.05 * 3.35e-3
 

@@ -230,7 +230,7 @@ def _check_table(sample):
     # 10 µs output: the continuity check integrates the outputs, and a rod crossing the cage clearance
     # rings on the spring seat (K_cage on the 12.5 g rod, ≈ 14 kHz): ≥ 7 samples per period
     res = simulate(Table(t, v), t_end=case.t_end, conditions=case.conditions(), dt_out=1e-5,
-                   scenario="hypothesis table")
+                   scenario="hypothesis table", allow_beyond_stops=True)     # up to 1.2·L_la: onto the end stops
     chk = check_result(res, case)
     assert chk["failures"] == [], (sample, chk["failures"], chk["worst"])
 

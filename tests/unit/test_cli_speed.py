@@ -102,7 +102,11 @@ def test_cli_files_match_the_in_process_path(small_run, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["simulate", "--t-end", "0.02", "--out", str(out)]) == 0
     small_run.to_csv(tmp_path / "old.csv")
-    assert (out / "timeseries.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
+    from ehsa.cli.simulate import csv_column_name
+    head, _, body = (out / "timeseries.csv").read_bytes().partition(b"\n")
+    old_head, _, old_body = (tmp_path / "old.csv").read_bytes().partition(b"\n")
+    assert body == old_body                     # the same numbers; the CLI's header names carry the SI units
+    assert head.decode().split(",") == [csv_column_name(n) for n in old_head.decode().split(",")]
     title = "step, MIL-PRF-83282, 20 °C, Ps 17 MPa"
     assert (out / "dashboard.png").read_bytes() == dashboard_png(dashboard_traces(small_run), title)
     assert sorted(p.name for p in out.iterdir()) == ["dashboard.png", "timeseries.csv"]
