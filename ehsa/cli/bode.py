@@ -375,6 +375,7 @@ def run(args) -> int:
         result.update(dfm)
         result["poles"] = lin["poles"]
         result["closed_loop_stable"] = lin.get("closed_loop_stable")
+        result["closed_loop_unstable_poles"] = lin.get("closed_loop_unstable_poles")
         result["poles_note"] = "poles of the small-signal (rest) linearisation; a describing function has none"
     elif args.method in ("linear", "both"):
         from analysis.margins import default_grid, frequency_response
@@ -507,10 +508,17 @@ def _print_summary(r, loop, args):
             print("all gain crossovers    " + ", ".join(
                 f"{f:.3f} Hz ({pm:.1f}°)" for f, pm in zip(r["gain_crossovers_hz"], r["phase_margins_deg"])))
     cl_note = "  (closed loop)" if loop == "open" else ""
-    if r.get("closed_loop_stable") is False:
+    unstable = r.get("closed_loop_stable") is False
+    if unstable:
         n = r.get("closed_loop_unstable_poles")
-        print(f"closed loop UNSTABLE   {n if n is not None else 'some'} pole{'' if n == 1 else 's'} in the right "
-              "half-plane: no bandwidth or resonance peak (an unstable loop has no steady sine response)")
+        poles = f"{n if n is not None else 'some'} pole{'' if n == 1 else 's'} in the right half-plane"
+        if r.get("describing"):       # the DF's figures stand on their own; the poles are the rest linearisation's
+            print(f"closed loop UNSTABLE   at rest (small-signal linearisation): {poles}")
+        else:
+            print(f"closed loop UNSTABLE   {poles}: no bandwidth or resonance peak (an unstable loop has no "
+                  "steady sine response)")
+    if unstable and not r.get("describing"):
+        pass                                                # the linear regimes' figures were nulled
     elif (r.get("describing") or {}).get("bandwidth_upper_bound"):
         print(f"bandwidth (−3 dB)      below {r['bandwidth_hz']:g} Hz: the closed loop is under −3 dB down to "
               f"that frequency{cl_note}")

@@ -133,3 +133,18 @@ def test_notes_are_worded_from_the_springs_in_use(springs, monkeypatch):
     assert scas.startswith("x(1 s) = 0.18 mm")
     assert ("cage clearance" in scas) == (springs == "caged")
     assert ("opposed springs" in scas) == (springs == "opposed")
+
+
+# ------------------------------------------------------------------------------------------------ finding 3
+def test_cli_json_is_strict_undefined_numbers_are_null():
+    from ehsa.cli.jsonout import dumps
+    text = dumps({"a": float("nan"), "b": [np.float64("inf"), -math.inf, 1.5], "c": np.array([1.0, np.nan]),
+                  "d": (np.int64(3), np.bool_(True)), 4: None})
+    assert json.loads(text) == {"a": None, "b": [None, None, 1.5], "c": [1.0, None], "d": [3, True], "4": None}
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def test_validate_console_shows_an_undefined_figure_as_a_dash():
+    from ehsa.cli.validate import _model_text
+    assert _model_text(V.Check("s", "settling", None, None, "ms", "reported", False)) == "—"
+    assert _model_text(V.Check("s", "settling", None, 17.32, "ms", "reported", True)) == "17.32 ms"

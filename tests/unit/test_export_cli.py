@@ -50,7 +50,7 @@ def test_c_export_arguments(tmp_path, captured):
 @pytest.mark.parametrize("argv, needle", [
     (["export"], "say what to export"),
     (["export", "fmu", "--kind", "xx"], "invalid choice"),
-    (["export", "fmu", "--temperature", "500"], "parameter 'T' = 773.15 K"),
+    (["export", "fmu", "--temperature", "500"], "temperature 500.00 °C is outside"),      # in °C, as simulate
     (["export", "fmu", "--supply-pressure", "abc"], "pressure"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, needle, captured, capsys):
