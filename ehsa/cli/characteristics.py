@@ -19,7 +19,7 @@ ROWS = (  # key, label, scale, unit
     ("blocked_load_fraction", "  as a fraction of p_s − p_r", 1.0, "-"),
     ("stall_force_n", "stall force at x_jp,max", 1.0, "N"),
     ("no_load_flow_lpm", "no-load flow at x_jp,max", 1.0, "l/min"),
-    ("pressure_gain_pa_per_m", "pressure gain at null", 1e-6, "MPa/m"),
+    ("pressure_gain_pa_per_m", "pressure gain at null", 1e-9, "MPa/mm"),
     ("flow_gain_m3s_per_m", "flow gain at null", 6e4 * 1e-3, "l/min per mm"),
     ("flow_pressure_coefficient_m3s_per_pa", "flow–pressure coefficient at null", 6e4 * 1e6, "l/min per MPa"),
 )

@@ -89,6 +89,7 @@ def run(args) -> int:
         if worst:
             print("drivers of failing: " + ", ".join(f"{a} ({b:+.2f})" for a, b in worst[:3]))
         ex = rep["executor"]
-        print(f"{ex['executor']} ({ex['workers']} workers): {rep['wall_s']:.1f} s")
+        n_w = ex["workers"]
+        print(f"{ex['executor']} ({n_w} worker{'' if n_w == 1 else 's'}): {rep['wall_s']:.1f} s")
     print(f"wrote {files[0]}, {files[1]} and {len(files) - 2} histograms", file=sys.stderr)
     return 0

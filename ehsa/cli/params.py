@@ -15,12 +15,13 @@ def add_parser(sub):
 
 
 def format_table(rows) -> str:
-    lines = [f"{'name':<14} {'value':>12} {'unit':<15} {'source'}"]
+    lines = [f"{'name':<14} {'value':>12} {'unit':<15} {'bounds':<22} {'source'}"]
     for r in rows:
         mark = " *" if r["printed"] is not None else ""
-        lines.append(f"{r['name']:<14} {r['value']:>12.6g} {r['unit']:<15} {r['source']}{mark}")
-    lines.append("* differs from the printed thesis value: `ehsa params --format markdown` gives the printed value, "
-                 "the bounds and the reason (docs/parameters.md in the source repository)")
+        bounds = f"[{r['bounds'][0]:g}, {r['bounds'][1]:g}]"
+        lines.append(f"{r['name']:<14} {r['value']:>12.6g} {r['unit']:<15} {bounds:<22} {r['source']}{mark}")
+    lines.append("* differs from the printed thesis value: `ehsa params --format markdown` gives the printed value "
+                 "and the reason (docs/parameters.md in the source repository)")
     return "\n".join(lines)
 
 
