@@ -207,6 +207,13 @@ def finite_difference(name: str, conditions: Conditions | None = None, params: P
 # exact sensitivities
 # ------------------------------------------------------------------------------------------------
 
+
+def _per_unit(unit_y: str, unit_p: str) -> str:
+    """Unit of dy/dp: "Hz" per "-" is "Hz"; a compound unit of p is bracketed ("Hz/(N·m/m)")."""
+    if unit_p in ("-", "", "1"):
+        return unit_y
+    return f"{unit_y}/({unit_p})" if any(c in unit_p for c in "/·*^ ") else f"{unit_y}/{unit_p}"
+
 def sensitivities(conditions: Conditions | None = None, params: ParameterSet | None = None,
                   model_options: dict | None = None, outputs=OUTPUTS) -> SensitivityResult:
     """Exact elasticities of ``outputs`` (subset of :data:`OUTPUTS`) w.r.t. every model parameter.
@@ -278,7 +285,7 @@ def sensitivities(conditions: Conditions | None = None, params: ParameterSet | N
             d = float(derivs[o][i])
             rows.append({"name": n, "value": float(p0[i]), "unit": reg.unit, "group": reg.group,
                          "elasticity": float(p0[i] * d / y) if y != 0 else None,
-                         "derivative": d, "derivative_unit": f"{unit_y}/{reg.unit}"})
+                         "derivative": d, "derivative_unit": _per_unit(unit_y, reg.unit)})
         rows.sort(key=lambda r: -abs(r["elasticity"] or 0.0))
         tables[o] = rows
     cond = {"fluid": conditions.fluid, "temperature_k": ps["T"], "supply_pressure_pa": ps["p_s"],

@@ -15,3 +15,10 @@ def test_the_params_table_has_the_bounds_of_every_parameter():
 def test_the_null_pressure_gain_is_shown_in_mpa_per_mm():
     key, _, scale, unit = next(r for r in ROWS if r[0] == "pressure_gain_pa_per_m")
     assert unit == "MPa/mm" and abs(1.093e11 * scale - 109.3) < 1e-9     # 1.093e11 Pa/m = 109.3 MPa/mm
+
+
+def test_sensitivity_derivative_units_read_as_units():
+    from design.sensitivity import _per_unit
+    assert _per_unit("Hz", "N·m/m") == "Hz/(N·m/m)"     # not "Hz/N·m/m"
+    assert _per_unit("Hz", "-") == "Hz"                 # not "Hz/-"
+    assert _per_unit("dB", "m") == "dB/m"
