@@ -276,13 +276,19 @@ def _plateau_note(rep, where):
     """A line when the worst bandwidth is a rest-regime figure far below its row's gain crossover (set by the
     seal's pre-sliding stiffness and the PI integrator, not by the moving rod); ``None`` otherwise."""
     from .bode import REST_PLATEAU_RATIO
-    if not where or where.get("regime") != "rest":
+    if not where or where.get("regime") not in ("rest", "describing"):
         return None
-    keys = ("fluid", "temperature_c", "supply_mpa", "return_mpa", "regime")
+    keys = ("fluid", "temperature_c", "supply_mpa", "return_mpa", "regime", "amplitude_v")
     row = next((r for r in rep["rows"] if "error" not in r and all(r.get(k) == where.get(k) for k in keys)), None)
     if row is None:
         return None
     bw, fc = row.get("bandwidth_hz"), row.get("gain_crossover_hz")
+    if where["regime"] == "describing":
+        if bw is None or not bw < 1.0:
+            return None
+        return (f"(describing regime at {row['amplitude_v']:g} V: the closed loop stays more than 3 dB below the "
+                f"command down to {bw:.3g} Hz — the rod cannot follow a sine of that amplitude any faster at this "
+                "corner (a large-signal rate/stall limit, not a small-signal bandwidth; docs/margins_envelope.md)")
     if bw is None or fc is None or not bw < REST_PLATEAU_RATIO * fc:
         return None
     return (f"(rest regime: {bw:.3g} Hz lies far below its gain crossover, {fc:.3g} Hz: set by the seal's pre-sliding "

@@ -22,3 +22,18 @@ def test_sensitivity_derivative_units_read_as_units():
     assert _per_unit("Hz", "N·m/m") == "Hz/(N·m/m)"     # not "Hz/N·m/m"
     assert _per_unit("Hz", "-") == "Hz"                 # not "Hz/-"
     assert _per_unit("dB", "m") == "dB/m"
+
+
+def test_the_margin_report_explains_a_cold_describing_bandwidth():
+    """The full report's worst bandwidth is a describing row (0.0019 Hz at 5 V, −40 °C 17/0.7 MPa): the headline
+    says it is a large-signal limit; a describing row above 1 Hz and a rest row near its crossover get no note."""
+    from ehsa.cli.report import _plateau_note
+    where = {"fluid": "MIL-PRF-83282", "temperature_c": -40.0, "supply_mpa": 17.0, "return_mpa": 0.7,
+             "regime": "describing", "amplitude_v": 5.0}
+    row = dict(where, bandwidth_hz=0.00192, gain_crossover_hz=0.00245)
+    other = dict(where, amplitude_v=0.5, bandwidth_hz=40.0, gain_crossover_hz=30.0)
+    note = _plateau_note({"rows": [other, row]}, where)
+    assert note and "at 5 V" in note and "0.00192 Hz" in note and "large-signal" in note
+    assert _plateau_note({"rows": [other]}, dict(where, amplitude_v=0.5)) is None
+    rest = dict(where, regime="rest", amplitude_v=None, bandwidth_hz=460.0, gain_crossover_hz=180.0)
+    assert _plateau_note({"rows": [rest]}, dict(where, regime="rest", amplitude_v=None)) is None
