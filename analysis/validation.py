@@ -406,9 +406,9 @@ def settled_error(t, x, x_set, t_from, t_to=None):
     """
     t = np.asarray(t, float)
     m = (t >= t_from) & (t <= (t[-1] if t_to is None else t_to))
-    e = np.asarray(x, float)[m] - np.asarray(x_set, float)[m]
-    k = int(np.argmax(np.abs(e)))
     xm = np.asarray(x, float)[m]
+    e = xm - np.asarray(x_set, float)[m]
+    k = int(np.argmax(np.abs(e)))
     return float(e[k]), float(np.max(xm) - np.min(xm))
 
 
@@ -493,16 +493,15 @@ def step(out=None, params=None) -> ScenarioResult:
 def trapezoid(out=None, params=None) -> ScenarioResult:
     """Figs. 57–59: −2 mm trapezoid, ramps at 0.05 m/s (rate not printed; chosen within the flow limit)."""
     params = ParameterSet() if params is None else params
-    amp = -2e-3
+    amp, hold = -2e-3, 0.3
     t_ramp = abs(amp) / TRAPEZOID_RATE
-    sig = Trapezoid(amp, t_ramp, 0.3, t0=0.01)
+    sig = Trapezoid(amp, t_ramp, hold, t0=0.01)
     r = _simulate(sig, t_end=1.0, conditions=THESIS, params=params, dt_out=1e-5, scenario="trapezoid -2 mm")
     t0, t1 = 0.01, 0.01 + t_ramp
     lag_up = metrics.ramp_lag(r.t, r["x"], r["x_set"], t0 + 0.3 * t_ramp, t1 - 0.05 * t_ramp)
-    t2 = t1 + 0.3
+    t2 = t1 + hold
     lag_down = metrics.ramp_lag(r.t, r["x"], r["x_set"], t2 + 0.3 * t_ramp, t2 + 0.95 * t_ramp)
     lag = 0.5 * (lag_up + lag_down)
-    hold = 0.3
     # the worst error over the last SETTLED_WINDOW of the hold (not one sample at its end)
     e_hold, pp_hold = settled_error(r.t, r["x"], r["x_set"], t2 - SETTLED_WINDOW * hold, t2 - 1e-4)
     a = float(piston_area(params))
@@ -535,21 +534,21 @@ def trapezoid(out=None, params=None) -> ScenarioResult:
 def sine(out=None, params=None) -> ScenarioResult:
     """Figs. 60–62: 0.5 mm sine at 50 Hz; attenuation read as peak amplitude (as off a plot), delay by correlation."""
     params = ParameterSet() if params is None else params
-    f = 50.0
-    r = _simulate(Sine(0.5e-3, f), t_end=1.0, conditions=THESIS, params=params, dt_out=1e-5, scenario="sine 50 Hz")
+    f, amp = 50.0, 0.5e-3
+    r = _simulate(Sine(amp, f), t_end=1.0, conditions=THESIS, params=params, dt_out=1e-5, scenario="sine 50 Hz")
     m = r.t >= 0.5
     pk = metrics.peak_amplitude(r["x"][m])
-    att = (1 - pk / 0.5e-3) * 100
+    att = (1 - pk / amp) * 100
     delay = metrics.delay_by_xcorr(r.t[m], r["x_set"][m], r["x"][m], 1 / f / 2)
     a1, ph1, _ = metrics.fundamental(r.t[m], r["x"][m], f)
     a0, ph0, _ = metrics.fundamental(r.t[m], r["x_set"][m], f)
     # an attenuation or a delay means something only for a response that repeats with the input: a rod that
     # oscillates at a frequency of its own (a limit cycle) fails both checks
     mismatch = period_mismatch(r.t, r["x"], f, 0.5)
-    periodic = bool(mismatch <= PERIODIC_TOL * 0.5e-3)
-    per = (f"; the response repeats with the 20 ms period to {mismatch * 1e6:.2g} µm" if periodic else
-           f"; NOT periodic: x(t) and x(t − 20 ms) differ by up to {mismatch * 1e6:.3g} µm (> "
-           f"{PERIODIC_TOL * 0.5e-3 * 1e6:g} µm): the rod oscillates at a frequency of its own")
+    periodic = bool(mismatch <= PERIODIC_TOL * amp)
+    per = (f"; the response repeats with the {1e3 / f:g} ms period to {mismatch * 1e6:.2g} µm" if periodic else
+           f"; NOT periodic: x(t) and x(t − {1e3 / f:g} ms) differ by up to {mismatch * 1e6:.3g} µm (> "
+           f"{PERIODIC_TOL * amp * 1e6:g} µm): the rod oscillates at a frequency of its own")
     ok_att = bool(abs(att - 10.0) <= 5.0)
     ok_del = _rel(delay, 2e-3, 0.25)
     checks = [
